@@ -1,0 +1,116 @@
+"""The one prepared on-disk layout that every data source writes and training reads.
+
+::
+
+    <root>/<scene>/<sequence>/images/<timestamp>.png   RGB uint8, shorter side resized
+    <root>/<scene>/<sequence>/poses.txt                timestamp + [R|t] per image (camera-to-world)
+    <root>/<scene>/<sequence>/meta.json                source, image_size [H, W], camera, ...
+
+``meta.json`` is written last: a sequence is complete exactly when it exists, which is what
+makes preparation resumable. This layout is also the way to bring one's own data: put images
+and a ``poses.txt`` in it and write a ``meta.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from robustloc._io import atomic_write
+from robustloc.data.poses import read_prepared_poses
+
+__all__ = [
+    "IMAGES_DIR",
+    "META_FILE",
+    "POSES_FILE",
+    "PreparedSequence",
+    "image_path",
+    "is_complete",
+    "list_sequences",
+    "read_sequence",
+    "write_sequence_meta",
+]
+
+IMAGES_DIR = "images"
+POSES_FILE = "poses.txt"
+META_FILE = "meta.json"
+
+
+def image_path(seq_dir: str | os.PathLike, timestamp: int) -> Path:
+    """Where the image of ``timestamp`` lives in a prepared sequence folder."""
+    return Path(seq_dir) / IMAGES_DIR / f"{int(timestamp)}.png"
+
+
+def write_sequence_meta(seq_dir: str | os.PathLike, meta: dict) -> None:
+    """Write ``meta.json`` (atomically); call it after the images and ``poses.txt``."""
+    missing = {"source", "image_size"} - set(meta)
+    if missing:
+        raise ValueError(f"{seq_dir}: meta needs the keys {sorted(missing)}")
+    atomic_write(Path(seq_dir) / META_FILE, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+
+
+def is_complete(seq_dir: str | os.PathLike) -> bool:
+    """Whether a prepared sequence was finished (its ``meta.json`` exists)."""
+    return (Path(seq_dir) / META_FILE).is_file()
+
+
+@dataclass
+class PreparedSequence:
+    """One prepared sequence: ``timestamps`` (N,) int64, ``poses`` (N, 4, 4) float64."""
+
+    name: str
+    path: Path
+    timestamps: np.ndarray
+    poses: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def image_paths(self) -> list[Path]:
+        return [image_path(self.path, ts) for ts in self.timestamps]
+
+    def __len__(self) -> int:
+        return len(self.timestamps)
+
+
+def read_sequence(seq_dir: str | os.PathLike, check_images: bool = True) -> PreparedSequence:
+    """Read a prepared sequence folder, checking that it is complete and consistent."""
+    seq_dir = Path(seq_dir)
+    if not seq_dir.is_dir():
+        raise FileNotFoundError(f"{seq_dir}: prepared sequence folder not found")
+    meta_path = seq_dir / META_FILE
+    if not meta_path.is_file():
+        raise FileNotFoundError(
+            f"{meta_path}: missing, so the sequence was not fully prepared (run robustloc-prepare)"
+        )
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{meta_path}: not valid JSON ({exc})") from None
+    timestamps, poses = read_prepared_poses(seq_dir / POSES_FILE)
+    seq = PreparedSequence(seq_dir.name, seq_dir, timestamps, poses, meta)
+    if check_images:
+        images = seq_dir / IMAGES_DIR
+        if not images.is_dir():
+            raise FileNotFoundError(f"{images}: images folder not found")
+        n_png = sum(1 for _ in images.glob("*.png"))
+        if n_png != len(seq):
+            raise ValueError(
+                f"{images}: holds {n_png} PNG images but {seq_dir / POSES_FILE} has "
+                f"{len(seq)} poses"
+            )
+        for path in seq.image_paths:
+            if not path.is_file():
+                raise FileNotFoundError(f"{path}: image listed in {POSES_FILE} not found")
+    return seq
+
+
+def list_sequences(root: str | os.PathLike, scene: str) -> list[str]:
+    """Names of the complete prepared sequences of ``scene`` under ``root``, sorted."""
+    scene_dir = Path(root) / scene
+    if not scene_dir.is_dir():
+        raise FileNotFoundError(f"{scene_dir}: prepared scene not found")
+    return sorted(p.name for p in scene_dir.iterdir() if p.is_dir() and is_complete(p))
