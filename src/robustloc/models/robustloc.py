@@ -1,0 +1,153 @@
+"""RobustLoc (AAAI 2023): multi-view pose regression with neural graph diffusion.
+
+Pipeline for a window of N frames: ResNet stages per frame; a feature-map diffusion block over
+the N x h x w nodes of the stage-4 map (or stage 3, or both); global average pooling; cascaded
+vector diffusion blocks over the N embeddings; pose decoders at levels "3", "4" and "L".
+
+Rows of the paper's ablation table (all other arguments at their defaults):
+
+============================  ==================================================================
+base model                    feature_graph=False, vector_graph=False, diffusion=False,
+                              branched_decoder=False, multi_level=False
++ feature map graph           as above with feature_graph=True
++ vector embedding graph      ... and vector_graph=True
++ diffusion                   ... and diffusion=True
++ branched decoder            ... and branched_decoder=True
++ multi-level decoding        ... and multi_level=True (= the defaults, the paper's model)
+diffusion at stage 3 / 3,4 / 4  diffusion_stage="stage3" / "stage34" / "stage4"
+multi-layer concatenation     multi_level=False, multi_layer_concat=True
+============================  ==================================================================
+
+``graph`` picks the attention graph of both the feature-map and the vector stage
+(complete / grid / self_cross), ``rotation`` the rotation representation (logq / quat / matrix /
+lie). With ``diffusion_stage="stage3"`` the diffused stage-3 map is what stage 4 reads and what
+the level-3 decoder pools.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from robustloc.geometry import get_rotation_representation
+from robustloc.models.backbone import ResNetBackbone
+from robustloc.models.decoder import LEVELS, MultiLevelDecoder
+from robustloc.models.diffusion import FeatureMapDiffusion, ODEOptions, VectorDiffusion
+from robustloc.models.graphs import GRAPHS
+
+DIFFUSION_STAGES = {"stage3": (3,), "stage4": (4,), "stage34": (3, 4)}
+
+
+class RobustLoc(nn.Module):
+    """``forward(images (B, N, 3, H, W)) -> {level: (B, N, 3 + d)}`` for levels "3", "4", "L"
+    (only "L" without ``multi_level``); columns 0:3 are the normalised translation, 3: the
+    rotation encoded by ``self.rotation`` (d = ``self.rotation.dim``). ``self.output_level``
+    ("L") is the key of the final prediction. Any N >= 1 and any input size work.
+
+    Split for shared-trunk evaluation: ``trunk(frames (M, 3, H, W)) -> (M, C, h, w)`` is the
+    per-frame part, up to the input of the first stage that diffuses (stage 4's input for
+    ``stage4``, stage 3's input for ``stage3``/``stage34``); ``head(features (B, N, C, h, w))``
+    is the rest, and ``forward(x) == head(trunk(x.flatten(0, 1)).unflatten(0, (B, N)))``.
+    """
+
+    output_level = "L"
+
+    def __init__(
+        self,
+        backbone: str = "resnet34",
+        weights: str = "none",
+        rotation: str = "logq",
+        graph: str = "complete",
+        diffusion_stage: str = "stage4",
+        feature_graph: bool = True,
+        vector_graph: bool = True,
+        diffusion: bool = True,
+        branched_decoder: bool = True,
+        multi_level: bool = True,
+        multi_layer_concat: bool = False,
+        heads: int = 8,
+        vector_blocks: int = 3,
+        ode_method: str = "euler",
+        ode_step: float = 1.0,
+        ode_rtol: float = 1e-3,
+        ode_atol: float = 1e-4,
+        adjoint: bool = False,
+        t0: float = 0.0,
+        t1: float = 1.0,
+        t2: float = 2.0,
+        scaled_attention: bool = False,
+        decoder_hidden: int = 128,
+    ) -> None:
+        super().__init__()
+        if graph not in GRAPHS:
+            raise ValueError(f"graph: unknown name '{graph}', expected one of {GRAPHS}")
+        if diffusion_stage not in DIFFUSION_STAGES:
+            raise ValueError(
+                f"diffusion_stage: unknown '{diffusion_stage}', expected one of "
+                f"{tuple(DIFFUSION_STAGES)}"
+            )
+        self.rotation = get_rotation_representation(rotation)
+        self.backbone = ResNetBackbone(backbone, weights)
+        ode = ODEOptions(ode_method, ode_step, ode_rtol, ode_atol, adjoint, t0, t1, t2)
+        stages = DIFFUSION_STAGES[diffusion_stage]
+        self.trunk_last_stage = min(stages) - 1
+        channels = self.backbone.channels
+        self.map_diffusion = nn.ModuleDict(
+            {
+                str(k): FeatureMapDiffusion(
+                    channels[k], heads, graph, diffusion, ode, scaled_attention
+                )
+                for k in (stages if feature_graph else ())
+            }
+        )
+        self.vector_diffusion = (
+            VectorDiffusion(
+                channels[4], vector_blocks, heads, graph, diffusion, ode, scaled_attention
+            )
+            if vector_graph
+            else None
+        )
+        self.decoder = MultiLevelDecoder(
+            {"3": channels[3], "4": channels[4], "L": channels[4]},
+            self.rotation.dim,
+            LEVELS if multi_level else ("L",),
+            branched_decoder,
+            multi_layer_concat,
+            decoder_hidden,
+        )
+
+    def trunk(self, frames: torch.Tensor) -> torch.Tensor:
+        """(M, 3, H, W) -> (M, C, h, w): the per-frame stages before the first diffusing one."""
+        if frames.dim() != 4:
+            raise ValueError(f"trunk: frames (M, 3, H, W) expected, got {tuple(frames.shape)}")
+        return self.backbone.run(frames, 0, self.trunk_last_stage)
+
+    def _diffuse(self, stage: int, maps: torch.Tensor, b: int, n: int) -> torch.Tensor:
+        if str(stage) not in self.map_diffusion:
+            return maps
+        return self.map_diffusion[str(stage)](maps.unflatten(0, (b, n))).flatten(0, 1)
+
+    def head(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
+        """(B, N, C, h, w) trunk features -> {level: (B, N, 3 + d)}."""
+        if features.dim() != 5:
+            raise ValueError(
+                f"head: features (B, N, C, h, w) expected, got {tuple(features.shape)}"
+            )
+        b, n = features.shape[:2]
+        x = features.flatten(0, 1)
+        if self.trunk_last_stage < 3:
+            x = self.backbone.run(x, self.trunk_last_stage + 1, 3)
+        m3 = self._diffuse(3, x, b, n)
+        m4 = self._diffuse(4, self.backbone.run(m3, 4, 4), b, n)
+        pooled3 = m3.mean(dim=(-2, -1)).unflatten(0, (b, n))
+        pooled4 = m4.mean(dim=(-2, -1)).unflatten(0, (b, n))
+        embedding = self.vector_diffusion(pooled4) if self.vector_diffusion is not None else pooled4
+        return self.decoder({"3": pooled3, "4": pooled4, "L": embedding})
+
+    def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
+        if images.dim() != 5 or images.shape[2] != 3:
+            raise ValueError(
+                f"RobustLoc: images (B, N, 3, H, W) expected, got {tuple(images.shape)}"
+            )
+        b, n = images.shape[:2]
+        return self.head(self.trunk(images.flatten(0, 1)).unflatten(0, (b, n)))
