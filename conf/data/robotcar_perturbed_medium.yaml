@@ -1,0 +1,9 @@
+_target_: robustloc.data.datamodule.PoseDataModule
+root: ${data_root}
+scene: robotcar_loop_medium
+train_sequences:
+  - "2014-06-26-08-53-56"
+  - "2014-06-26-09-24-58"
+test_sequences:
+  - "2014-06-23-15-36-04"
+  - "2014-06-23-15-41-25"
