@@ -1,0 +1,202 @@
+"""``PoseDataModule``: train / val / test / predict loaders of N-frame windows over one scene."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from robustloc.data.dataset import WindowDataset
+from robustloc.data.layout import POSES_FILE, PreparedSequence, read_sequence
+from robustloc.data.poses import PoseStats
+from robustloc.data.splits import carve_validation
+from robustloc.data.transforms import FrameTransform, get_augmentation
+from robustloc.geometry import RotationRepresentation, get_rotation_representation
+
+STATS_DIR = "pose_stats"
+
+
+class PoseDataModule(L.LightningDataModule):
+    """Windows of ``n_frames`` frames ``skip`` apart over the prepared ``root/scene``.
+
+    Splits: training = ``train_sequences`` minus the last ``val_fraction`` of each (the
+    validation split); test = ``test_sequences``; predict = ``predict_sequences`` (default: the
+    test sequences). The translation statistics are computed on the training split only, saved
+    as ``root/scene/pose_stats/<split digest>.json`` (or ``stats_file``) together with the
+    split's identity, and checked against the split whenever they are loaded.
+
+    Batches are dicts (see :class:`~robustloc.data.dataset.WindowDataset`): ``images`` float32
+    (B, N, 3, H, W), ``t`` float32 (B, N, 3), ``r`` float32 (B, N, d), ``poses`` float64
+    (B, N, 4, 4), ``sequence`` int64 (B,), ``frames`` and ``timestamps`` int64 (B, N). Evaluation
+    loaders are in order and every frame is the centre of exactly one window.
+    """
+
+    def __init__(
+        self,
+        root: str,
+        scene: str,
+        train_sequences: list[str],
+        test_sequences: list[str],
+        val_fraction: float = 0.1,
+        n_frames: int = 5,
+        skip: int = 10,
+        random_skip: bool = False,
+        image_size: int = 128,
+        crop_size: int | None = None,
+        rotation: str = "logq",
+        augmentation: str = "more",
+        batch_size: int = 16,
+        num_workers: int = 2,
+        pin_memory: bool = False,
+        seed: int = 0,
+        eval_batch_size: int | None = None,
+        persistent_workers: bool = True,
+        noise_std: float = 0.18,
+        predict_sequences: list[str] | None = None,
+        stats_file: str | None = None,
+    ) -> None:
+        super().__init__()
+        get_augmentation(augmentation)
+        self.rotation: RotationRepresentation = get_rotation_representation(rotation)
+        splits = {"train_sequences": train_sequences, "test_sequences": test_sequences}
+        for key, names in splits.items():
+            if not names:
+                raise ValueError(f"data.{key}: empty split (expected at least one sequence)")
+        both = sorted(set(train_sequences) & set(test_sequences))
+        if both:
+            raise ValueError(f"data: sequences {both} are in both train_sequences and "
+                             "test_sequences (the test split must stay unseen)")
+        if not 0.0 <= val_fraction < 1.0:
+            raise ValueError(f"data.val_fraction: expected a number in [0, 1), got {val_fraction}")
+        if batch_size < 1 or num_workers < 0:
+            raise ValueError(f"data: batch_size >= 1 and num_workers >= 0 expected, got "
+                             f"{batch_size}, {num_workers}")
+        self.root = Path(root)
+        self.scene = scene
+        self.train_sequences = list(train_sequences)
+        self.test_sequences = list(test_sequences)
+        self.predict_sequences = list(predict_sequences or test_sequences)
+        self.val_fraction = val_fraction
+        self.n_frames = n_frames
+        self.skip = skip
+        self.random_skip = random_skip
+        self.image_size = image_size
+        self.crop_size = crop_size
+        self.augmentation = augmentation
+        self.batch_size = batch_size
+        self.eval_batch_size = eval_batch_size or batch_size
+        self.num_workers = num_workers
+        self.pin_memory = pin_memory
+        self.persistent_workers = persistent_workers
+        self.seed = seed
+        self.noise_std = noise_std
+        self.stats_file = stats_file
+        self.stats: PoseStats | None = None
+        self.train_dataset: WindowDataset | None = None
+        self.val_dataset: WindowDataset | None = None
+        self.test_dataset: WindowDataset | None = None
+        self.predict_dataset: WindowDataset | None = None
+
+    # ------------------------------------------------------------ splits and stats
+
+    @property
+    def scene_dir(self) -> Path:
+        return self.root / self.scene
+
+    def _read(self, names: list[str]) -> list[PreparedSequence]:
+        if not self.scene_dir.is_dir():
+            raise FileNotFoundError(f"{self.scene_dir}: prepared scene not found "
+                                    "(run robustloc-prepare, see docs/data.md)")
+        return [read_sequence(self.scene_dir / name) for name in names]
+
+    def split_identity(self) -> str:
+        """What the training split is: scene, sequences, validation fraction, pose-file digest."""
+        digest = hashlib.sha256()
+        for name in self.train_sequences:
+            digest.update(name.encode() + b"\0")
+            digest.update((self.scene_dir / name / POSES_FILE).read_bytes())
+        return (f"scene={self.scene} train={','.join(self.train_sequences)} "
+                f"val_fraction={self.val_fraction:g} poses_sha256={digest.hexdigest()[:16]}")
+
+    def stats_path(self) -> Path:
+        if self.stats_file:
+            return Path(self.stats_file)
+        key = hashlib.sha256(self.split_identity().encode()).hexdigest()[:12]
+        return self.scene_dir / STATS_DIR / f"{key}.json"
+
+    def _stats(self, train_poses: list[np.ndarray]) -> PoseStats:
+        identity = self.split_identity()
+        fresh = PoseStats.from_poses(train_poses, source=identity)
+        path = self.stats_path()
+        if not path.is_file():
+            fresh.save(path)
+            return fresh
+        saved = PoseStats.load(path)
+        if saved.source != identity:
+            raise ValueError(f"{path}: pose stats of another split ({saved.source!r}); expected "
+                             f"the training split {identity!r}")
+        if not (np.allclose(saved.mean, fresh.mean, rtol=0, atol=1e-6)
+                and np.allclose(saved.std, fresh.std, rtol=1e-9, atol=1e-9)):
+            raise ValueError(f"{path}: pose stats differ from those of the training split "
+                             f"{identity!r}; remove the file to recompute them")
+        return saved
+
+    def _transform(self, train: bool) -> FrameTransform:
+        return FrameTransform(self.image_size, self.crop_size, self.augmentation, train,
+                              self.noise_std)
+
+    def _windows(self, sequences, train: bool, ranges=None) -> WindowDataset:
+        return WindowDataset(sequences, self.stats, self.rotation, self._transform(train),
+                             self.n_frames, self.skip, self.random_skip and train, ranges)
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.stats is not None:
+            return
+        train = self._read(self.train_sequences)
+        test = self._read(self.test_sequences)
+        carved = [carve_validation(len(s), self.val_fraction) for s in train]
+        for seq, (fit, _) in zip(train, carved, strict=True):
+            if len(fit) == 0:
+                raise ValueError(f"{seq.path}: no training frame left after validation carving")
+        self.stats = self._stats([s.poses[fit.start:fit.stop] for s, (fit, _) in
+                                  zip(train, carved, strict=True)])
+        self.train_dataset = self._windows(train, True, [fit for fit, _ in carved])
+        self.val_dataset = self._windows(train, False, [val for _, val in carved])
+        self.test_dataset = self._windows(test, False)
+        self.predict_dataset = (self.test_dataset if self.predict_sequences == self.test_sequences
+                                else self._windows(self._read(self.predict_sequences), False))
+
+    # ------------------------------------------------------------ loaders
+
+    def _loader(self, dataset: WindowDataset, train: bool) -> DataLoader:
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size if train else self.eval_batch_size,
+            shuffle=train,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.persistent_workers and self.num_workers > 0,
+            generator=torch.Generator().manual_seed(self.seed) if train else None,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        self.setup()
+        return self._loader(self.train_dataset, train=True)
+
+    def val_dataloader(self) -> DataLoader | list:
+        self.setup()
+        if len(self.val_dataset) == 0:
+            return []
+        return self._loader(self.val_dataset, train=False)
+
+    def test_dataloader(self) -> DataLoader:
+        self.setup()
+        return self._loader(self.test_dataset, train=False)
+
+    def predict_dataloader(self) -> DataLoader:
+        self.setup()
+        return self._loader(self.predict_dataset, train=False)

@@ -1,0 +1,109 @@
+"""A dataset of covisible N-frame windows over the prepared sequences of one split."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+from torchvision.io import ImageReadMode, decode_image, read_file
+
+from robustloc.data.layout import PreparedSequence
+from robustloc.data.poses import PoseStats
+from robustloc.data.transforms import FrameTransform
+from robustloc.data.windows import random_window_indices, window_indices
+from robustloc.geometry import RotationRepresentation
+
+
+def load_frame(path) -> torch.Tensor:
+    """A prepared image as uint8 (3, H, W); a one-line error naming the file if it is corrupt."""
+    try:
+        return decode_image(read_file(str(path)), mode=ImageReadMode.RGB)
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: not a readable PNG image ({str(exc).splitlines()[0]})") from None
+
+
+class WindowDataset(Dataset):
+    """One item per frame of the split: the window centred on it.
+
+    ``sequences`` are prepared sequences and ``ranges[i]`` the frames of sequence ``i`` that belong
+    to this split (all of them by default; the validation split uses the tail of each training
+    sequence): windows are clamped inside that range, so they never cross a sequence or a split.
+    Items are in sequence order, then frame order. Each item is a dict:
+
+    - ``images`` float32 (N, 3, H, W), pixel-normalised by ``transform``;
+    - ``t`` float32 (N, 3) translation normalised with ``stats`` (the training split's);
+    - ``r`` float32 (N, d) rotation encoded by ``rotation``;
+    - ``poses`` float64 (N, 4, 4) raw camera-to-world poses;
+    - ``sequence`` int64 () index into ``sequence_names``;
+    - ``frames`` int64 (N,) frame indices within the sequence; ``timestamps`` int64 (N,).
+
+    The scored frame is ``N // 2``.
+    """
+
+    def __init__(
+        self,
+        sequences: list[PreparedSequence],
+        stats: PoseStats,
+        rotation: RotationRepresentation,
+        transform: FrameTransform,
+        n_frames: int = 5,
+        skip: int = 10,
+        random_skip: bool = False,
+        ranges: list[range] | None = None,
+    ) -> None:
+        if ranges is None:
+            ranges = [range(len(s)) for s in sequences]
+        if len(ranges) != len(sequences):
+            raise ValueError(f"WindowDataset: {len(sequences)} sequences, {len(ranges)} ranges")
+        window_indices(0, 1, n_frames, skip)  # validates n_frames and skip early
+        self.sequences = sequences
+        self.sequence_names = [s.name for s in sequences]
+        self.ranges = ranges
+        self.transform = transform
+        self.n_frames = n_frames
+        self.skip = skip
+        self.random_skip = random_skip
+        self._t = []
+        self._r = []
+        for seq in sequences:
+            self._t.append(stats.normalize(seq.poses[:, :3, 3]).astype(np.float32))
+            encoded = rotation.encode(torch.from_numpy(seq.poses[:, :3, :3]))
+            self._r.append(encoded.to(torch.float32).numpy())
+        self._offsets = np.cumsum([0] + [len(r) for r in ranges])
+
+    def __len__(self) -> int:
+        return int(self._offsets[-1])
+
+    def locate(self, index: int) -> tuple[int, int]:
+        """(sequence index, frame index within the sequence) of the centre of item ``index``."""
+        if not 0 <= index < len(self):
+            raise IndexError(f"window index {index} outside [0, {len(self)})")
+        seq = int(np.searchsorted(self._offsets, index, side="right") - 1)
+        return seq, self.ranges[seq].start + index - int(self._offsets[seq])
+
+    def window(self, index: int) -> tuple[int, np.ndarray]:
+        """(sequence index, frame indices (N,)) of item ``index``."""
+        seq, center = self.locate(index)
+        span = self.ranges[seq]
+        pick = random_window_indices if self.random_skip else window_indices
+        local = pick(center - span.start, len(span), self.n_frames, self.skip)
+        return seq, local + span.start
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        seq_id, frames = self.window(index)
+        seq = self.sequences[seq_id]
+        paths = seq.image_paths
+        decoded: dict[int, torch.Tensor] = {}
+        for f in frames.tolist():
+            if f not in decoded:
+                decoded[f] = load_frame(paths[f])
+        images = self.transform(torch.stack([decoded[f] for f in frames.tolist()]))
+        return {
+            "images": images,
+            "t": torch.from_numpy(self._t[seq_id][frames]),
+            "r": torch.from_numpy(self._r[seq_id][frames]),
+            "poses": torch.from_numpy(seq.poses[frames]),
+            "sequence": torch.tensor(seq_id, dtype=torch.int64),
+            "frames": torch.from_numpy(frames.astype(np.int64)),
+            "timestamps": torch.from_numpy(seq.timestamps[frames].astype(np.int64)),
+        }
