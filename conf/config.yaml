@@ -1,0 +1,61 @@
+# Root config of robustloc-train / robustloc-eval (python -m robustloc.train | robustloc.eval).
+# Every instantiated node is the `_target_` of a typed constructor; the selector groups graph,
+# rotation, diffusion_stage, ablation and augmentation only carry values that the model and data
+# nodes read by interpolation, so that e.g. `-m graph=complete,grid,self_cross` is a plain sweep
+# and the data can never encode another rotation than the one the model regresses.
+defaults:
+  - _self_
+  - data: synth_loop
+  - model: robustloc
+  - loss: robustloc
+  - graph: complete
+  - rotation: logq
+  - diffusion_stage: stage4
+  - ablation: full
+  - augmentation: more
+  - optimizer: adam
+  - scheduler: null
+  - trainer: cpu
+  - logger: csv
+  - callbacks: default
+  - progress_bar: rich
+  - experiment: null
+
+# Prepared datasets live under $DATA_ROOT (default ./data, where the synthetic scenes go).
+data_root: ${oc.env:DATA_ROOT,data}
+# Where this run writes checkpoints, logs, trajectories and results.json.
+run_dir: ${hydra:runtime.output_dir}
+seed: 0
+# Metric that selects the best checkpoint (and that the app returns to sweepers); lower is better.
+monitor: val/t_median
+# train: resume from this checkpoint (same step and epoch). eval: the checkpoint to test.
+ckpt_path: null
+# train: test the best checkpoint after fitting.
+test: true
+
+# The datamodule's constructor arguments beyond a data config's scene and split, at their
+# defaults, so that e.g. `data.n_frames=3` overrides them (tests check they match the signature).
+data:
+  val_fraction: 0.1
+  n_frames: 5
+  skip: 10
+  random_skip: false
+  image_size: 128
+  crop_size: null
+  rotation: ${rotation.name}
+  augmentation: ${augmentation.name}
+  batch_size: 16
+  eval_batch_size: null
+  num_workers: 2
+  pin_memory: false
+  persistent_workers: true
+  noise_std: 0.18
+  predict_sequences: null
+  stats_file: null
+  seed: ${seed}
+
+module:
+  _target_: robustloc.lit.RobustLocModule
+  scheduler_interval: epoch
+  monitor: ${monitor}
+  trajectory_dir: ${run_dir}/trajectories

@@ -1,0 +1,2 @@
+# Backbone stage(s) whose feature maps are diffused (paper: Diffusion and Augmentation).
+name: stage3

@@ -1,0 +1,2 @@
+# Attention graph of the feature-map and vector-embedding diffusion (paper: Graph Design).
+name: self_cross

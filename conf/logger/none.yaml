@@ -1,0 +1,2 @@
+# No logger (metrics still reach results.json and the progress bar).
+{}

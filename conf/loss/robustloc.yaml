@@ -1,0 +1,6 @@
+# Absolute + relative pose loss with learnable weights (alpha, beta, gamma, lam), summed over the
+# decoder levels; the weights are optimised together with the network.
+_target_: robustloc.losses.RobustLocLoss
+norm: l1
+relative: true
+init: [0.0, -3.0, 0.0, -3.0]

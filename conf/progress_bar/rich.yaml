@@ -1,0 +1,2 @@
+# @package callbacks.progress_bar
+_target_: lightning.pytorch.callbacks.RichProgressBar

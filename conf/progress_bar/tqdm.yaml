@@ -1,0 +1,3 @@
+# @package callbacks.progress_bar
+_target_: lightning.pytorch.callbacks.TQDMProgressBar
+refresh_rate: 1

@@ -1,0 +1,3 @@
+# Rotation representation regressed by the model and encoded by the data (paper: Rotation
+# Representation).
+name: logq

@@ -1,0 +1,154 @@
+"""Hydra training app: ``robustloc-train [overrides]`` (or ``python -m robustloc.train``).
+
+Fits the model, then validates and tests the best checkpoint. Every run writes
+``<run_dir>/results.json``::
+
+    {"status": "ok" | "failed", "error": str | null, "overrides": [...],
+     "val": {"t_mean", "t_median", "r_mean", "r_median"}, "test": {...} | null,
+     "best_ckpt": str | null, ...}
+
+and returns the validation metric ``monitor`` (for sweepers). In a multirun a failed job is
+recorded as failed and the sweep goes on; a single run re-raises the error.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import traceback
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning.pytorch as pl
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from hydra.utils import instantiate
+from lightning.pytorch.callbacks import ModelCheckpoint, ProgressBar
+from lightning.pytorch.trainer.states import TrainerStatus
+from omegaconf import DictConfig
+
+from robustloc._io import atomic_write
+
+__all__ = ["CONFIG_DIR", "Built", "build", "main", "run"]
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+METRICS = ("t_mean", "t_median", "r_mean", "r_median")
+
+
+class Built:
+    """Everything a run needs, instantiated from one config."""
+
+    def __init__(self, cfg: DictConfig) -> None:
+        self.datamodule: pl.LightningDataModule = instantiate(cfg.data, _convert_="all")
+        model = instantiate(cfg.model, _convert_="all")
+        loss = instantiate(cfg.loss, _convert_="all")
+        optimizer = instantiate(cfg.optimizer, _convert_="all")
+        scheduler = instantiate(cfg.scheduler, _convert_="all") if cfg.get("scheduler") else None
+        self.module: pl.LightningModule = instantiate(
+            cfg.module, model=model, loss=loss, optimizer=optimizer, scheduler=scheduler,
+            _convert_="all",
+        )
+        callbacks = [instantiate(node, _convert_="all")
+                     for node in (cfg.get("callbacks") or {}).values()
+                     if node is not None and node.get("_target_")]
+        loggers = [instantiate(node, _convert_="all")
+                   for node in (cfg.get("logger") or {}).values() if node is not None]
+        self.checkpoint = next((c for c in callbacks if isinstance(c, ModelCheckpoint)), None)
+        self.trainer: pl.Trainer = instantiate(
+            cfg.trainer, callbacks=callbacks, logger=loggers or False,
+            enable_progress_bar=any(isinstance(c, ProgressBar) for c in callbacks),
+            _convert_="all",
+        )
+
+
+def build(cfg: DictConfig) -> Built:
+    """Seed everything, then instantiate the datamodule, module, callbacks, loggers, trainer."""
+    pl.seed_everything(cfg.seed, workers=True)
+    return Built(cfg)
+
+
+def _metrics(results: list[dict[str, Any]], prefix: str) -> dict[str, float]:
+    """``{"t_mean": ..}`` from a Lightning ``validate``/``test`` result (``prefix/t_mean``)."""
+    merged = {k: v for r in results for k, v in r.items()}
+    return {k[len(prefix) + 1:]: float(v) for k, v in merged.items()
+            if k.startswith(f"{prefix}/") and k.count("/") == 1 and k != f"{prefix}/loss"}
+
+
+def _per_sequence(results: list[dict[str, Any]], prefix: str) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for r in results:
+        for k, v in r.items():
+            parts = k.split("/")
+            if len(parts) == 3 and parts[0] == prefix and parts[2] in METRICS:
+                out.setdefault(parts[1], {})[parts[2]] = float(v)
+    return out
+
+
+def _describe(exc: BaseException, trainer: pl.Trainer | None) -> str:
+    if isinstance(exc, SystemExit | KeyboardInterrupt) and (
+            trainer is None or trainer.state.status == TrainerStatus.INTERRUPTED):
+        return "interrupted (KeyboardInterrupt / Ctrl-C)"
+    return f"{type(exc).__name__}: {exc}"
+
+
+def run(cfg: DictConfig, overrides: Sequence[str] = (), mode: str = "train",
+        raise_errors: bool = True) -> float:
+    """Run one job (``mode`` "train": fit + validate/test the best checkpoint; "eval":
+    validate/test ``cfg.ckpt_path``), write ``<cfg.run_dir>/results.json`` and return the
+    validation metric ``cfg.monitor`` (``inf`` for a failed job when not ``raise_errors``)."""
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    results: dict[str, Any] = {"status": "failed", "error": None, "overrides": list(overrides),
+                               "mode": mode, "val": {}, "test": None, "test_per_sequence": {},
+                               "best_ckpt": None, "last_ckpt": None, "run_dir": str(run_dir)}
+    built: Built | None = None
+    try:
+        if mode == "eval" and not cfg.get("ckpt_path"):
+            raise ValueError("robustloc-eval needs ckpt_path=<path of a .ckpt file>")
+        built = build(cfg)
+        trainer, module, datamodule = built.trainer, built.module, built.datamodule
+        if mode == "train":
+            trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+            best = built.checkpoint.best_model_path if built.checkpoint else ""
+            ckpt = best or None
+            last = built.checkpoint.last_model_path if built.checkpoint else ""
+            results["last_ckpt"] = last or None
+        else:
+            ckpt = str(cfg.ckpt_path)
+        results["best_ckpt"] = ckpt
+        results["val"] = _metrics(trainer.validate(module, datamodule=datamodule,
+                                                   ckpt_path=ckpt), "val")
+        if mode == "eval" or cfg.get("test", True):
+            tested = trainer.test(module, datamodule=datamodule, ckpt_path=ckpt)
+            results["test"] = _metrics(tested, "test")
+            results["test_per_sequence"] = _per_sequence(tested, "test")
+        results["status"] = "ok"
+    except BaseException as exc:
+        results["error"] = _describe(exc, built.trainer if built else None)
+        results["traceback"] = traceback.format_exc()
+        if raise_errors or not isinstance(exc, Exception):
+            raise
+        print(f"robustloc: job failed ({results['error']}); recorded in {run_dir}/results.json",
+              flush=True)
+    finally:
+        atomic_write(run_dir / "results.json", json.dumps(results, indent=2) + "\n")
+    return float(results["val"].get(cfg.monitor.split("/", 1)[-1], math.inf))
+
+
+def hydra_run(cfg: DictConfig, mode: str) -> float:
+    """``run`` with the overrides and run/multirun mode of the current Hydra job."""
+    hydra_cfg = HydraConfig.get()
+    return run(cfg, overrides=list(hydra_cfg.overrides.task), mode=mode,
+               raise_errors=hydra_cfg.mode != RunMode.MULTIRUN)
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
+def main(cfg: DictConfig) -> float:
+    """``robustloc-train``: fit, then validate and test the best checkpoint."""
+    return hydra_run(cfg, "train")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,90 @@
+"""Trajectory outputs of a test run: TUM files (readable by evo) and a top-down plot.
+
+TUM format, one pose per line: ``timestamp tx ty tz qx qy qz qw`` (note: the quaternion is
+written x, y, z, w as TUM expects, while robustloc uses w, x, y, z everywhere else). Timestamps
+are written exactly as stored in the prepared layout (integers; microseconds for RobotCar), so
+that the estimate and the ground truth associate one-to-one in evo.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from robustloc._io import atomic_write
+
+__all__ = ["format_tum", "plot_trajectories", "write_tum"]
+
+
+def format_tum(timestamps: np.ndarray, t: np.ndarray, q: np.ndarray) -> str:
+    """TUM text of ``N`` poses: ``timestamps`` (N,) integers, ``t`` (N, 3) metres, ``q`` (N, 4)
+    unit quaternions (w, x, y, z)."""
+    timestamps = np.asarray(timestamps).reshape(-1)
+    t = np.asarray(t, dtype=np.float64).reshape(-1, 3)
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    if not len(timestamps) == len(t) == len(q):
+        raise ValueError(f"TUM rows disagree: {len(timestamps)} timestamps, {len(t)} "
+                         f"translations, {len(q)} quaternions")
+    lines = []
+    for ts, (x, y, z), (qw, qx, qy, qz) in zip(timestamps.tolist(), t, q, strict=True):
+        numbers = " ".join(f"{v:.17g}" for v in (x, y, z, qx, qy, qz, qw))
+        lines.append(f"{ts} {numbers}")
+    return "\n".join(lines) + "\n"
+
+
+def write_tum(path: str | os.PathLike, timestamps: np.ndarray, t: np.ndarray,
+              q: np.ndarray) -> Path:
+    """Write a TUM trajectory file atomically (see :func:`format_tum`); returns ``path``."""
+    path = Path(path)
+    atomic_write(path, format_tum(timestamps, t, q))
+    return path
+
+
+def plot_trajectories(
+    trajectories: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    path: str | os.PathLike,
+    title: str = "",
+) -> Path:
+    """Plot each sequence's ground truth and estimate from above and save a PNG to ``path``.
+
+    ``trajectories`` maps a sequence name to ``(gt_t (N, 3), pred_t (N, 3))`` in metres. Axes
+    show the first two translation components relative to the ground-truth start (UTM-scale
+    numbers would be unreadable). Ground truth is bold blue, the estimate thin red, and stars
+    mark their starts (the paper's trajectory figure). One panel per sequence.
+    """
+    names: Sequence[str] = list(trajectories)
+    if not names:
+        raise ValueError("plot_trajectories needs at least one sequence")
+    fig = Figure(figsize=(5.0 * len(names), 5.0), dpi=100)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(names), squeeze=False)[0]
+    for ax, name in zip(axes, names, strict=True):
+        gt, pred = (np.asarray(a, dtype=np.float64).reshape(-1, 3) for a in trajectories[name])
+        origin = gt[0, :2]
+        gt_xy, pred_xy = gt[:, :2] - origin, pred[:, :2] - origin
+        ax.plot(gt_xy[:, 0], gt_xy[:, 1], color="blue", linewidth=2.5, label="ground truth")
+        ax.plot(pred_xy[:, 0], pred_xy[:, 1], color="red", linewidth=0.8, label="estimate")
+        ax.plot(gt_xy[0, 0], gt_xy[0, 1], marker="*", markersize=16, color="blue",
+                markeredgecolor="black", linestyle="none", label="start")
+        ax.plot(pred_xy[0, 0], pred_xy[0, 1], marker="*", markersize=11, color="red",
+                markeredgecolor="black", linestyle="none")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(name)
+        ax.set_xlabel("x [m] (from start)")
+        ax.set_ylabel("y [m] (from start)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    atomic_write(path, buffer.getvalue())
+    return path
