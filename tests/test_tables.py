@@ -65,14 +65,16 @@ def ablation_sweeps(tmp_path: Path) -> Path:
     sweeps = tmp_path / "sweeps"
     write_run(sweeps, "ablation", {"ablation": "base"}, scale="paper", test=errors(9.0, 5.0))
     # A newer ok run of the same cell wins over an older failed one, whatever their folders.
-    write_run(sweeps, "ablation", {"ablation": "feature_graph"}, scale="paper", status="failed",
-              error="old failure", mtime=1_000.0, subdir="old")
-    write_run(sweeps, "ablation", {"ablation": "feature_graph"}, scale="paper",
+    write_run(sweeps, "ablation", {"ablation": "plus_feature_graph"}, scale="paper",
+              status="failed", error="old failure", mtime=1_000.0, subdir="old")
+    write_run(sweeps, "ablation", {"ablation": "plus_feature_graph"}, scale="paper",
               test=errors(7.5, 4.254), mtime=2_000.0)
-    write_run(sweeps, "ablation", {"ablation": "vector_graph"}, scale="paper", status="failed",
+    write_run(sweeps, "ablation", {"ablation": "plus_vector_graph"}, scale="paper",
+              status="failed",
               error="Traceback (most recent call last):\n  File x\nRuntimeError: loss is NaN")
-    write_run(sweeps, "ablation", {"ablation": "diffusion"}, scale="paper", finished=False)
-    write_run(sweeps, "ablation", {"ablation": "branched_decoder"}, scale="paper", raw="{trunc")
+    write_run(sweeps, "ablation", {"ablation": "plus_diffusion"}, scale="paper", finished=False)
+    write_run(sweeps, "ablation", {"ablation": "plus_branched_decoder"}, scale="paper",
+              raw="{trunc")
     write_run(sweeps, "ablation", {"ablation": "full"}, scale="paper", test=errors(4.7, 2.7))
     write_run(sweeps, "ablation", {"ablation": "multi_layer_concat"}, scale="paper",
               test=errors(5.806, 3.2649))
@@ -103,9 +105,9 @@ ABLATION_MD = """\
 | less augmentation | 5.32 / 3.17 | n/a [5] |
 
 - '+ multi-level decoding', 'diffusion at stage 4' and 'more augmentation' are one configuration, the full model (the paper gives all three 4.68 / 2.67): one run.
-- [1] run failed: RuntimeError: loss is NaN (ablation/ablation=vector_graph)
-- [2] run did not finish: no results.json (ablation/ablation=diffusion)
-- [3] run unreadable: results.json is not valid JSON (Expecting property name enclosed in double quotes: line 1 column 2 (char 1)) (ablation/ablation=branched_decoder)
+- [1] run failed: RuntimeError: loss is NaN (ablation/ablation=plus_vector_graph)
+- [2] run did not finish: no results.json (ablation/ablation=plus_diffusion)
+- [3] run unreadable: results.json is not valid JSON (Expecting property name enclosed in double quotes: line 1 column 2 (char 1)) (ablation/ablation=plus_branched_decoder)
 - [4] not run: no run of sweep paper/ablation_diffusion with diffusion_stage=stage34 in ablation_diffusion/
 - [5] not run: ablation_augmentation/ does not exist (sweep paper/ablation_augmentation has not been run)
 """  # noqa: E501

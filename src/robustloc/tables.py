@@ -38,8 +38,8 @@ SCALES: tuple[Scale, ...] = ("smoke", "paper")
 #: Paper scene -> Hydra data config name, per scale. The smoke-scale names are synthetic
 #: stand-ins (shared with the sweep configs under ``experiments/sweep/smoke``).
 SCENES: dict[str, dict[Scale, str]] = {
-    "loop_cross": {"paper": "robotcar_loop_cross", "smoke": "synth_robotcar"},
-    "loop_within": {"paper": "robotcar_loop_within", "smoke": "synth_robotcar_within"},
+    "loop_cross": {"paper": "robotcar_loop_cross_day", "smoke": "synth_robotcar"},
+    "loop_within": {"paper": "robotcar_loop_within_day", "smoke": "synth_robotcar_within"},
     "full": {"paper": "robotcar_full", "smoke": "synth_loop"},
     "business_campus": {"paper": "4seasons_business_campus", "smoke": "synth_loop"},
     "neighborhood": {"paper": "4seasons_neighborhood", "smoke": "synth_robotcar_within"},
@@ -341,12 +341,13 @@ ABLATION = PaperTable(
             rows=(
                 Row("base model", ("8.38 / 4.29",), _ablation(_same("base", "ablation"))),
                 Row("+ feature map graph", ("7.01 / 3.86",),
-                    _ablation(_same("feature_graph", "ablation"))),
+                    _ablation(_same("plus_feature_graph", "ablation"))),
                 Row("+ vector embedding graph", ("6.24 / 3.21",),
-                    _ablation(_same("vector_graph", "ablation"))),
-                Row("+ diffusion", ("5.53 / 2.95",), _ablation(_same("diffusion", "ablation"))),
+                    _ablation(_same("plus_vector_graph", "ablation"))),
+                Row("+ diffusion", ("5.53 / 2.95",),
+                    _ablation(_same("plus_diffusion", "ablation"))),
                 Row("+ branched decoder", ("5.14 / 2.79",),
-                    _ablation(_same("branched_decoder", "ablation"))),
+                    _ablation(_same("plus_branched_decoder", "ablation"))),
                 Row("+ multi-level decoding", ("4.68 / 2.67",), _FULL_MODEL),
             )
         ),
