@@ -75,7 +75,8 @@ def ablation_sweeps(tmp_path: Path) -> Path:
     write_run(sweeps, "ablation", {"ablation": "plus_diffusion"}, scale="paper", finished=False)
     write_run(sweeps, "ablation", {"ablation": "plus_branched_decoder"}, scale="paper",
               raw="{trunc")
-    write_run(sweeps, "ablation", {"ablation": "full"}, scale="paper", test=errors(4.7, 2.7))
+    write_run(sweeps, "robotcar", {"data": "robotcar_loop_cross_day"}, scale="paper",
+              test=errors(4.7, 2.7))
     write_run(sweeps, "ablation", {"ablation": "multi_layer_concat"}, scale="paper",
               test=errors(5.806, 3.2649))
     write_run(sweeps, "ablation_diffusion", {"diffusion_stage": "stage3"}, scale="paper",
@@ -104,7 +105,7 @@ ABLATION_MD = """\
 | more augmentation | 4.68 / 2.67 | 4.70 / 2.70 |
 | less augmentation | 5.32 / 3.17 | n/a [5] |
 
-- '+ multi-level decoding', 'diffusion at stage 4' and 'more augmentation' are one configuration, the full model (the paper gives all three 4.68 / 2.67): one run.
+- '+ multi-level decoding', 'diffusion at stage 4' and 'more augmentation' are the full model on Loop (cross-day), as in Table 1 (the paper gives all four 4.68 / 2.67): here they are that one run of Table 1.
 - [1] run failed: RuntimeError: loss is NaN (ablation/ablation=plus_vector_graph)
 - [2] run did not finish: no results.json (ablation/ablation=plus_diffusion)
 - [3] run unreadable: results.json is not valid JSON (Expecting property name enclosed in double quotes: line 1 column 2 (char 1)) (ablation/ablation=plus_branched_decoder)
@@ -132,6 +133,7 @@ FRAMES_MD = """\
 | Mean Error (m), this code [smoke] | 3.14 | 2.72 | n/a [2] | 1.00 | n/a [3] |
 
 - Synthetic smoke-scale numbers, not a reproduction: the 'this code' numbers come from tiny models trained for a few steps on synthetic stand-in scenes. They show that the sweep machinery runs end to end and are not comparable with the paper's numbers.
+- 9 frames is the setting of every other table (4.68 m, as in Table 1): here it is the Loop (cross-day) run of Table 1.
 - Speed of this code: iterations (one window, batch 1) per second of benchmarks/bench_network.py on cpu, 2 threads (python benchmarks/bench_network.py --json x).
 - Synthetic stand-ins (paper scene → data config): Loop (cross-day) → synth_robotcar.
 - [1] benchmark has no speed for 11 frames (frames/benchmark.json)
@@ -142,8 +144,9 @@ FRAMES_MD = """\
 
 def test_frames_markdown_at_smoke_scale_says_it_is_not_a_reproduction(tmp_path):
     sweeps = tmp_path / "sweeps"
-    for n, t in ((3, 3.14159), (5, 2.718), (9, 1.0)):
+    for n, t in ((3, 3.14159), (5, 2.718)):
         write_run(sweeps, "frames", {"data.n_frames": str(n)}, test=errors(t, 1.0))
+    write_run(sweeps, "robotcar", {"data": "synth_robotcar"}, test=errors(1.0, 1.0))
     write_run(sweeps, "frames", {"data.n_frames": "7"}, status="failed",
               error="ValueError: n_frames=7 needs 7 frames\nmore detail")
     bench = {"status": "ok", "error": None, "device": "cpu, 2 threads",
@@ -174,7 +177,7 @@ def test_latex_is_booktabs_with_escaped_reasons_and_numbered_notes(tmp_path):
     sweeps = tmp_path / "sweeps"
     write_run(sweeps, "graph", {"graph": "grid"}, status="failed",
               error="KeyError: 'model.multi_layer_concat' 100% & $x_1 {y} #3 ~ ^")
-    write_run(sweeps, "graph", {"graph": "complete"}, test=errors(9.37, 2.47))
+    write_run(sweeps, "robotcar", {"data": "synth_loop"}, test=errors(9.37, 2.47))
     tex = to_latex(fill(TABLES["graph_rotation"], SweepResults(sweeps, "smoke")))
     lines = tex.splitlines()
     assert lines[2:6] == ["\\begin{table}[!htp]\\footnotesize", "\\centering",
@@ -203,7 +206,7 @@ def test_wide_tables_use_table_star_and_a_multirow_group_column(tmp_path):
 
 def test_main_writes_every_table_and_says_smoke_is_not_a_reproduction(tmp_path, capsys):
     sweeps = tmp_path / "sweeps"
-    write_run(sweeps, "rotation", {"rotation": "logq"}, test=errors(1.0, 2.5))
+    write_run(sweeps, "4seasons", {"data": "synth_loop_a"}, test=errors(1.0, 2.5))
     out = tmp_path / "out"
     assert main(["--sweeps", str(sweeps), "--out", str(out), "--scale", "smoke"]) == 0
     printed = capsys.readouterr().out

@@ -36,13 +36,15 @@ Scale = Literal["smoke", "paper"]
 SCALES: tuple[Scale, ...] = ("smoke", "paper")
 
 #: Paper scene -> Hydra data config name, per scale. The smoke-scale names are synthetic
-#: stand-ins (shared with the sweep configs under ``experiments/sweep/smoke``).
+#: stand-ins, all different so that no two cells of the tables are one experiment (the split
+#: variants ``synth_robotcar_within``, ``synth_loop_a/_b`` and the perturbed scenes are configs in
+#: ``experiments/data``; the sweep configs under ``experiments/sweep/smoke`` use the same names).
 SCENES: dict[str, dict[Scale, str]] = {
     "loop_cross": {"paper": "robotcar_loop_cross_day", "smoke": "synth_robotcar"},
     "loop_within": {"paper": "robotcar_loop_within_day", "smoke": "synth_robotcar_within"},
     "full": {"paper": "robotcar_full", "smoke": "synth_loop"},
-    "business_campus": {"paper": "4seasons_business_campus", "smoke": "synth_loop"},
-    "neighborhood": {"paper": "4seasons_neighborhood", "smoke": "synth_robotcar_within"},
+    "business_campus": {"paper": "4seasons_business_campus", "smoke": "synth_loop_a"},
+    "neighborhood": {"paper": "4seasons_neighborhood", "smoke": "synth_loop_b"},
     "old_town": {"paper": "4seasons_old_town", "smoke": "synth_loop_hard"},
     "perturbed_medium": {"paper": "robotcar_perturbed_medium", "smoke": "synth_robotcar_medium"},
     "perturbed_hard": {"paper": "robotcar_perturbed_hard", "smoke": "synth_robotcar_hard"},
@@ -325,7 +327,8 @@ def _ablation(select: Mapping[str, Mapping[str, str]], sweep: str = "ablation") 
     return (RunCell(sweep, select, "mean"),)
 
 
-_FULL_MODEL = _ablation(_same("full", "ablation"))
+#: The paper's model on Loop (cross-day) is one configuration wherever it appears.
+_FULL_MODEL = (RunCell("robotcar", _scene("loop_cross"), "mean"),)
 
 ABLATION = PaperTable(
     key="ablation",
@@ -370,8 +373,9 @@ ABLATION = PaperTable(
             )
         ),
     ),
-    notes=("'+ multi-level decoding', 'diffusion at stage 4' and 'more augmentation' are one "
-           "configuration, the full model (the paper gives all three 4.68 / 2.67): one run.",),
+    notes=("'+ multi-level decoding', 'diffusion at stage 4' and 'more augmentation' are the "
+           "full model on Loop (cross-day), as in Table 1 (the paper gives all four 4.68 / 2.67): "
+           "here they are that one run of Table 1.",),
 )
 
 
@@ -397,7 +401,8 @@ GRAPH_ROTATION = PaperTable(
             rows=(
                 Row("grid graph", ("15.67 / 2.95",), _graph("grid")),
                 Row("self-cross graph", ("15.31 / 3.28",), _graph("self_cross")),
-                Row("complete graph", ("9.37 / 2.47",), _graph("complete")),
+                Row("complete graph", ("9.37 / 2.47",),
+                    (RunCell("robotcar", _scene("full"), "mean"),)),
             )
         ),
         Section(
@@ -406,13 +411,17 @@ GRAPH_ROTATION = PaperTable(
                 Row("quaternion", ("2.23",), _rotation("quat")),
                 Row("Lie group", ("2.20",), _rotation("lie")),
                 Row("rotation matrix", ("2.25",), _rotation("matrix")),
-                Row("log (quaternion)", ("2.04",), _rotation("logq")),
+                Row("log (quaternion)", ("2.04",),
+                    (RunCell("4seasons", _scene("business_campus"), "r_mean"),)),
             ),
         ),
     ),
 )
 
 FRAME_COUNTS = (3, 5, 7, 9, 11)
+#: Frames per window in every table but this one, at both scales: the paper's Loop (cross-day)
+#: result (4.68 m) is its 9-frame column.
+PAPER_FRAMES = 9
 
 FRAMES = PaperTable(
     key="frames",
@@ -430,12 +439,15 @@ FRAMES = PaperTable(
                     tuple(BenchCell("frames", n) for n in FRAME_COUNTS),
                     "Speed (iters/s), this code"),
                 Row("Mean Error (m)", ("5.28", "5.09", "4.96", "4.68", "4.72"),
-                    tuple(RunCell("frames", _same(str(n), "data.n_frames"), "t_mean")
+                    tuple(RunCell("robotcar", _scene("loop_cross"), "t_mean") if n == PAPER_FRAMES
+                          else RunCell("frames", _same(str(n), "data.n_frames"), "t_mean")
                           for n in FRAME_COUNTS),
                     "Mean Error (m), this code"),
             )
         ),
     ),
+    notes=(f"{PAPER_FRAMES} frames is the setting of every other table (4.68 m, as in Table 1): "
+           "here it is the Loop (cross-day) run of Table 1.",),
 )
 
 #: The paper's result tables in the paper's order, by key.
