@@ -1,0 +1,7 @@
+# Smoke stand-in of Perturbed RobotCar Medium: synth_robotcar's test traversals corrupted with
+# robustloc-prepare perturb --scene synth_robotcar --preset medium (training traversals linked clean).
+_target_: robustloc.data.datamodule.PoseDataModule
+root: ${data_root}
+scene: synth_robotcar_medium
+train_sequences: ["2014-06-26-08-53-56", "2014-06-26-09-24-58"]
+test_sequences: ["2014-06-23-15-36-04", "2014-06-23-15-41-25"]

@@ -1,0 +1,7 @@
+# Smoke stand-in of RobotCar Loop (within-day): the synthetic Loop traversals of synth_robotcar
+# with the paper's within-day split (supplement, "The Oxford RobotCar configuration").
+_target_: robustloc.data.datamodule.PoseDataModule
+root: ${data_root}
+scene: synth_robotcar
+train_sequences: ["2014-06-26-09-24-58", "2014-06-23-15-41-25"]
+test_sequences: ["2014-06-26-08-53-56", "2014-06-23-15-36-04"]

@@ -1,0 +1,46 @@
+# @package _global_
+# Smoke scale of the paper-table sweeps: the same sweeps as experiments/sweep/paper, on synthetic
+# stand-in scenes, with a tiny network trained for a few steps on the CPU, so that all tables run
+# end to end in minutes on 2 cores. The numbers are NOT a reproduction of the paper.
+# Included by every experiments/sweep/smoke/<table>.yaml; see docs/tables.md.
+defaults:
+  - override /trainer: cpu
+  - override /progress_bar: none
+  - override /logger: csv
+
+# The synthetic scenes of the tables, kept apart from the demo's data/ so image sizes never mix.
+data_root: ${oc.env:SMOKE_DATA_ROOT,data/smoke}
+
+model:
+  backbone: resnet18
+  weights: none
+  heads: 2
+  vector_blocks: 1
+  decoder_hidden: 32
+
+data:
+  # The paper's frame count (see robustloc.tables.PAPER_FRAMES); the frames table sweeps it.
+  n_frames: 9
+  image_size: 32
+  batch_size: 8
+  eval_batch_size: 32
+  num_workers: 0
+  persistent_workers: false
+
+trainer:
+  max_epochs: 1
+  limit_train_batches: 12
+  limit_val_batches: 2
+  limit_test_batches: 6
+  num_sanity_val_steps: 0
+  log_every_n_steps: 4
+
+hydra:
+  sweep:
+    # <SWEEPS_DIR>/<scale>/<sweep>/<overrides>: one deterministic folder per table cell.
+    dir: ${oc.env:SWEEPS_DIR,sweeps}/${hydra.runtime.choices.sweep}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [sweep]
