@@ -45,7 +45,7 @@ log = logging.getLogger("robustloc.prepare")
 KINDS = ("fog", "snow", "rain", "spatter", "gaussian_noise")
 _CORRUPTIONS = ("fog", "snow", "spatter", "gaussian_noise")
 # Rain per severity: streaks per 10^4 pixels and streak length as a fraction of the height.
-_RAIN = {1: (15, 0.04), 2: (30, 0.06), 3: (50, 0.08), 4: (75, 0.10), 5: (110, 0.13)}
+_RAIN = {1: (40, 0.05), 2: (80, 0.07), 3: (150, 0.09), 4: (220, 0.11), 5: (300, 0.14)}
 
 
 @dataclass(frozen=True)
