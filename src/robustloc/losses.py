@@ -58,7 +58,8 @@ class RobustLocLoss(nn.Module):
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         if not outputs:
             raise ValueError("loss: outputs is empty, expected {level: (B, N, 3 + d)}")
-        if target_t.dim() != 3 or target_t.shape[-1] != 3 or target_r.shape[:2] != target_t.shape[:2]:
+        shapes_ok = target_t.dim() == 3 and target_t.shape[-1] == 3
+        if not shapes_ok or target_r.shape[:-1] != target_t.shape[:-1]:
             raise ValueError(
                 f"loss: target_t (B, N, 3) and target_r (B, N, d) expected, got "
                 f"{tuple(target_t.shape)} and {tuple(target_r.shape)}"
