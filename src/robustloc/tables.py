@@ -170,10 +170,6 @@ def _mean_median(sweep: str, selects: Sequence[Mapping[str, Mapping[str, str]]])
     )
 
 
-def _merge(*selects: Mapping[str, Mapping[str, str]]) -> dict[str, dict[str, str]]:
-    return {scale: {k: v for s in selects for k, v in s[scale].items()} for scale in SCALES}
-
-
 _OURS = "RobustLoc (this code)"
 _MEAN_MEDIAN = ("Mean", "Median") * 3
 
@@ -272,9 +268,6 @@ FOURSEASONS = PaperTable(
     ),
 )
 
-_NOISY = _same("noisy", "augmentation")
-_MORE = _same("more", "augmentation")
-
 PERTURBED = PaperTable(
     key="perturbed",
     number=3,
@@ -307,14 +300,9 @@ PERTURBED = PaperTable(
                     "RobustLoc (ours)",
                     ("8.12 / 3.83", "5.34 / 1.53", "27.75 / 9.70", "11.59 / 2.64", "10.06 / 4.95",
                      "5.18 / 1.43"),
-                    ours=_mean_median(
-                        "perturbed",
-                        [
-                            _merge(_scene("perturbed_medium"), _MORE),
-                            _merge(_scene("perturbed_hard"), _MORE),
-                            _merge(_scene("perturbed_hard"), _NOISY),
-                        ],
-                    ),
+                    ours=_mean_median("perturbed",
+                                      [_scene("perturbed_medium"), _scene("perturbed_hard")])
+                    + _mean_median("perturbed_noisy", [_scene("perturbed_hard")]),
                     ours_label=_OURS,
                 ),
             )
@@ -455,7 +443,7 @@ TABLES: dict[str, PaperTable] = {
     t.key: t for t in (ROBOTCAR, FOURSEASONS, PERTURBED, ABLATION, GRAPH_ROTATION, FRAMES)
 }
 
-#: Which paper scene each table's runs use when a sweep config fixes the scene (not a cell key).
+#: The paper scene of each sweep whose config fixes the scene (the cells do not select on data).
 SWEEP_SCENES: dict[str, str] = {
     "ablation": "loop_cross",
     "ablation_diffusion": "loop_cross",
@@ -730,7 +718,7 @@ class FilledTable:
 
 
 MISSING = "n/a"
-_SMOKE_WARNING = ("Synthetic smoke-scale numbers, not a reproduction: the 'this code' numbers "
+SMOKE_WARNING = ("Synthetic smoke-scale numbers, not a reproduction: the 'this code' numbers "
                   "come from tiny models trained for a few steps on synthetic stand-in scenes. "
                   "They show that the sweep machinery runs end to end and are not comparable with "
                   "the paper's numbers.")
@@ -791,7 +779,7 @@ def fill(table: PaperTable, results: SweepResults) -> FilledTable:
             remarks.append("Speed of this code: iterations (one window, batch 1) per second of "
                            f"benchmarks/bench_network.py on {device} ({command}).")
     if scale == "smoke":
-        remarks.insert(0, _SMOKE_WARNING)
+        remarks.insert(0, SMOKE_WARNING)
         remarks.append(_standin_remark(table))
     return FilledTable(table, scale, header, flat, blocks, notes, remarks)
 
@@ -823,7 +811,7 @@ def to_markdown(filled: FilledTable) -> str:
     lead = [""] if filled.has_group_column else []
     out = [f"### {_caption(filled)}", ""]
     if filled.scale == "smoke":
-        out += [f"> **{_SMOKE_WARNING.split(':')[0]}.**", ""]
+        out += [f"> **{SMOKE_WARNING.split(':')[0]}.**", ""]
     head = lead + [filled.table.stub] + filled.flat_header
     out.append("| " + " | ".join(_md_escape(h) for h in head) + " |")
     out.append("|" + "|".join("---" for _ in head) + "|")
@@ -939,7 +927,7 @@ def write_tables(
 def _index_heading(scale: Scale) -> str:
     if scale == "smoke":
         return ("# RobustLoc tables: smoke scale\n\n"
-                f"> **{_SMOKE_WARNING}**\n")
+                f"> **{SMOKE_WARNING}**\n")
     return "# RobustLoc tables: paper scale\n\nThe paper's numbers beside this code's.\n"
 
 
@@ -964,7 +952,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--sweeps {args.sweeps}: no such folder")
     filled = write_tables(args.sweeps, args.out, args.scale, args.tables)
     if args.scale == "smoke":
-        print(f"NOTE: {_SMOKE_WARNING}")
+        print(f"NOTE: {SMOKE_WARNING}")
     for f in filled:
         total = len(f.table.cells)
         print(f"Table {f.table.number} {f.table.key:<15} {f.filled}/{total} cells filled "

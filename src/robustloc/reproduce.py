@@ -1,0 +1,289 @@
+"""``python -m robustloc.reproduce``: every table of the paper, end to end.
+
+``make reproduce-tables`` calls it (through ``scripts/reproduce_tables.sh``).
+
+1. Data. ``smoke``: render the synthetic scenes (cached) and the perturbed copies of
+   ``synth_robotcar``'s test traversals; ``paper``: check that ``$DATA_ROOT`` holds every scene the
+   sweeps read and name the ``robustloc-prepare`` command for each one that is missing.
+2. Sweeps. For each sweep config ``experiments/sweep/<scale>/<name>.yaml``, the cells that the
+   tables read and that have no finished (``status: ok``) run yet are launched as Hydra multiruns
+   of the training app (``python -m robustloc.train -m --config-dir experiments
+   +sweep=<scale>/<name> <key>=<v1>,<v2>``); a finished cell is never trained again, a failed one is
+   tried again. Runs land in ``$SWEEPS_DIR/<scale>/<name>/<override_dirname>``.
+3. Speed. ``benchmarks/bench_network.py`` on this machine, written to
+   ``$SWEEPS_DIR/<scale>/frames/benchmark.json`` (kept once it succeeded; ``--bench`` re-measures).
+4. Tables. :func:`robustloc.tables.write_tables` into ``--out`` (default ``tables/<scale>``).
+
+The scale is ``--scale``, else ``$SCALE``, else ``paper`` when ``$DATA_ROOT`` is set and ``smoke``
+when it is not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from robustloc import tables
+from robustloc._io import atomic_write
+from robustloc.tables import SCALES, RunCell, RunRecord, Scale, SweepResults
+
+REPO = Path(__file__).resolve().parents[2]
+EXPERIMENTS = REPO / "experiments"
+CONF = REPO / "conf"
+BENCHMARK = REPO / "benchmarks" / "bench_network.py"
+
+#: Synthetic scenes that the smoke-scale data configs read, rendered by robustloc.data.synthetic.
+SMOKE_SCENES = ("synth_robotcar", "synth_loop", "synth_loop_hard")
+#: Perturbed smoke scenes: name -> (source scene, robustloc.data.perturb preset).
+SMOKE_PERTURBED = {
+    "synth_robotcar_medium": ("synth_robotcar", "medium"),
+    "synth_robotcar_hard": ("synth_robotcar", "hard"),
+}
+#: Shorter side of the rendered smoke scenes (the smoke scale feeds the network 32 px).
+SMOKE_RENDER_SIZE = 64
+
+
+def choose_scale(arg: str | None, env: Mapping[str, str]) -> tuple[Scale, str]:
+    """The scale to run and why it was chosen."""
+    if arg:
+        return arg, "--scale"  # type: ignore[return-value]
+    if env.get("SCALE"):
+        if env["SCALE"] not in SCALES:
+            raise ValueError(f"SCALE={env['SCALE']!r}: expected one of {', '.join(SCALES)}")
+        return env["SCALE"], "$SCALE"  # type: ignore[return-value]
+    if env.get("DATA_ROOT"):
+        return "paper", "$DATA_ROOT is set and $SCALE is not"
+    return "smoke", "no real data given ($DATA_ROOT unset)"
+
+
+def data_config(name: str) -> dict:
+    """The data config ``name`` (``conf/data`` first, then ``experiments/data``), uninterpolated."""
+    for folder in (CONF / "data", EXPERIMENTS / "data"):
+        path = folder / f"{name}.yaml"
+        if path.is_file():
+            return OmegaConf.to_container(OmegaConf.load(path), resolve=False)  # type: ignore
+    raise FileNotFoundError(f"data config {name!r}: neither conf/data/{name}.yaml nor "
+                            f"experiments/data/{name}.yaml exists")
+
+
+def data_configs(scale: Scale) -> list[str]:
+    """Every data config that the sweeps of ``scale`` read, in table order."""
+    names: list[str] = []
+    for sweep in tables.sweep_names():
+        for cell in tables.sweep_cells(sweep, scale):
+            name = cell.get("data") or tables.SCENES[tables.SWEEP_SCENES[sweep]][scale]
+            if name not in names:
+                names.append(name)
+    return names
+
+
+def missing_sequences(root: Path, names: Sequence[str]) -> list[tuple[str, Path]]:
+    """(data config, sequence folder) for every sequence that is not prepared under ``root``."""
+    from robustloc.data.layout import is_complete
+
+    out = []
+    for name in names:
+        cfg = data_config(name)
+        for seq in list(cfg["train_sequences"]) + list(cfg["test_sequences"]):
+            path = root / str(cfg["scene"]) / str(seq)
+            if not is_complete(path):
+                out.append((name, path))
+    return out
+
+
+def prepare_smoke_data(root: Path) -> None:
+    """Render the synthetic scenes (cached) and perturb ``synth_robotcar``'s test traversals."""
+    from robustloc.data.perturb import perturb_scene
+    from robustloc.data.synthetic import generate_scene
+
+    for scene in SMOKE_SCENES:
+        print(f"[data] {scene} -> {root / scene}", flush=True)
+        generate_scene(root, scene, image_size=SMOKE_RENDER_SIZE)
+    for scene, (source, preset) in SMOKE_PERTURBED.items():
+        test = [str(s) for s in data_config(scene)["test_sequences"]]
+        print(f"[data] {scene}: {preset} perturbation of {source} {', '.join(test)}", flush=True)
+        perturb_scene(root, source, scene, test, preset=preset, workers=1)
+
+
+def _prepare_hint(scene: str, root: Path) -> str:
+    if scene.startswith("4seasons"):
+        return f"robustloc-prepare 4seasons --root {root} ..."
+    for preset in ("medium", "hard"):
+        if scene.endswith(f"_{preset}"):
+            return (f"robustloc-prepare perturb --root {root} --scene "
+                    f"{scene.removesuffix('_' + preset)} --preset {preset} --sequences <test>")
+    return f"robustloc-prepare robotcar --root {root} ..."
+
+
+def check_paper_data(root: Path) -> list[str]:
+    """One line per scene with unprepared sequences that the paper-scale sweeps read."""
+    by_scene: dict[str, list[str]] = {}
+    for _, path in missing_sequences(root, data_configs("paper")):
+        names = by_scene.setdefault(path.parent.name, [])
+        if path.name not in names:
+            names.append(path.name)
+    return [f"{root / scene}: {', '.join(seqs)} not prepared ({_prepare_hint(scene, root)}; "
+            "see docs/tables.md)" for scene, seqs in by_scene.items()]
+
+
+def pending_cells(sweep: str, scale: Scale, results: SweepResults) -> list[dict[str, str]]:
+    """The cells of ``sweep`` that have no finished run yet."""
+    out = []
+    for select in tables.sweep_cells(sweep, scale):
+        run = results.find(RunCell(sweep, {scale: select}, "mean"))
+        if not (isinstance(run, RunRecord) and run.status == "ok" and run.test):
+            out.append(select)
+    return out
+
+
+def launch_groups(cells: Sequence[Mapping[str, str]]) -> list[dict[str, list[str]]]:
+    """Multirun sweeps covering exactly ``cells``: one sweep (``key -> values``) when the cells are
+    a full product of their values, else one single-cell sweep per cell."""
+    if not cells:
+        return []
+    keys = sorted(cells[0])
+    values = {k: list(dict.fromkeys(c[k] for c in cells)) for k in keys}
+    product = {tuple(combo) for combo in itertools.product(*(values[k] for k in keys))}
+    if product == {tuple(c[k] for k in keys) for c in cells} and len(product) == len(cells):
+        return [values]
+    return [{k: [c[k]] for k in keys} for c in cells]
+
+
+def sweep_command(scale: Scale, sweep: str, group: Mapping[str, Sequence[str]],
+                  launcher: str, extra: Sequence[str]) -> list[str]:
+    """The Hydra multirun command line of one group of cells."""
+    cmd = [sys.executable, "-m", "robustloc.train", "-m", "--config-dir", str(EXPERIMENTS),
+           f"+sweep={scale}/{sweep}"]
+    cmd += [f"{key}={','.join(values)}" for key, values in group.items()]
+    if launcher != "basic":
+        cmd.append(f"hydra/launcher={launcher}")
+    return cmd + list(extra)
+
+
+def run_benchmark(scale: Scale, out: Path, device: str) -> dict:
+    """Run ``benchmarks/bench_network.py`` for the frame counts of Table 6; write and return
+    ``benchmark.json`` as :class:`robustloc.tables.BenchCell` reads it."""
+    counts = [str(n) for n in tables.FRAME_COUNTS]
+    with_json = out.with_suffix(".raw.json")
+    cmd = [sys.executable, str(BENCHMARK), "--frames", *counts, "--device", device,
+           "--json", str(with_json)]
+    record: dict = {"status": "failed", "error": None, "device": device,
+                    "command": shlex.join(["python", *[str(c) for c in cmd[1:]]]),
+                    "iters_per_s": {}}
+    if not BENCHMARK.is_file():
+        record["error"] = f"{BENCHMARK.relative_to(REPO)} does not exist"
+    else:
+        proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+        if proc.returncode != 0:
+            tail = (proc.stderr or proc.stdout).strip().splitlines()
+            record["error"] = (f"exit {proc.returncode}: {tail[-1] if tail else 'no output'}")
+        else:
+            raw = json.loads(with_json.read_text())
+            record.update(status="ok", device=raw.get("device", device),
+                          iters_per_s={str(k): float(v) for k, v in raw["iters_per_s"].items()})
+    atomic_write(out, json.dumps(record, indent=2) + "\n")
+    return record
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m robustloc.reproduce",
+        description="Run the sweeps of every paper table (only the cells not yet finished), the "
+        "speed benchmark, and write the tables beside the paper's numbers.",
+    )
+    parser.add_argument("--scale", choices=SCALES, default=None,
+                        help="smoke (synthetic, minutes on a CPU) or paper (real data, GPUs); "
+                        "default: $SCALE, else paper if $DATA_ROOT is set, else smoke")
+    parser.add_argument("--sweeps-dir", type=Path,
+                        default=Path(os.environ.get("SWEEPS_DIR", "sweeps")),
+                        help="root of the sweep outputs (default: $SWEEPS_DIR or sweeps); runs "
+                        "go to <root>/<scale>/<sweep>/")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="where the tables go (default: tables/<scale>)")
+    parser.add_argument("--only", action="append", choices=tables.sweep_names(), metavar="SWEEP",
+                        help="run only this sweep (repeatable; the tables are still all written)")
+    parser.add_argument("--launcher", default="basic",
+                        help="Hydra launcher: basic (default), joblib, submitit_slurm, slurm_gpu")
+    parser.add_argument("--bench-device", default=None,
+                        help="device of the speed benchmark (default: cpu at smoke, cuda at paper)")
+    parser.add_argument("--bench", action="store_true", help="re-measure the speed even if done")
+    parser.add_argument("--no-data", action="store_true", help="skip the data step")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="print what would run (data check, commands) and run nothing")
+    parser.add_argument("overrides", nargs="*",
+                        help="extra Hydra overrides for every job (e.g. trainer=ddp)")
+    args = parser.parse_args(argv)
+    try:
+        scale, why = choose_scale(args.scale, os.environ)
+    except ValueError as exc:
+        parser.error(str(exc))
+    sweeps = args.sweeps_dir / scale
+    out = args.out or Path("tables") / scale
+    data_root = Path(os.environ.get("SMOKE_DATA_ROOT", "data/smoke") if scale == "smoke"
+                     else os.environ.get("DATA_ROOT", "data"))
+    print(f"robustloc.reproduce: scale {scale} ({why}); data {data_root}; runs {sweeps}; "
+          f"tables {out}", flush=True)
+    if scale == "smoke":
+        print(f"NOTE: {tables.SMOKE_WARNING}", flush=True)
+    start = time.monotonic()
+
+    if not args.no_data:
+        if scale == "smoke" and not args.dry_run:
+            prepare_smoke_data(data_root)
+        elif scale == "paper":
+            for line in check_paper_data(data_root):
+                print(f"[data] missing: {line}", flush=True)
+
+    env = {**os.environ, "SWEEPS_DIR": str(args.sweeps_dir)}
+    if scale == "smoke":
+        env["SMOKE_DATA_ROOT"] = str(data_root)
+    results = SweepResults(sweeps, scale)
+    for sweep in args.only or tables.sweep_names():
+        todo = pending_cells(sweep, scale, results)
+        total = len(tables.sweep_cells(sweep, scale))
+        if not todo:
+            print(f"[sweep] {scale}/{sweep}: all {total} cells finished, skipped", flush=True)
+            continue
+        print(f"[sweep] {scale}/{sweep}: {len(todo)} of {total} cells to run", flush=True)
+        for group in launch_groups(todo):
+            cmd = sweep_command(scale, sweep, group, args.launcher, args.overrides)
+            print("  $ " + shlex.join(["python", *cmd[1:]]), flush=True)
+            if args.dry_run:
+                continue
+            t0 = time.monotonic()
+            proc = subprocess.run(cmd, env=env, cwd=Path.cwd())
+            status = "done" if proc.returncode == 0 else f"exit {proc.returncode}"
+            print(f"  {status} in {time.monotonic() - t0:.0f} s", flush=True)
+        results = SweepResults(sweeps, scale)
+
+    bench_file = sweeps / "frames" / "benchmark.json"
+    bench = results.bench("frames")
+    if args.dry_run:
+        print(f"[speed] would write {bench_file}", flush=True)
+    elif args.bench or not isinstance(bench, dict):
+        device = args.bench_device or ("cpu" if scale == "smoke" else "cuda")
+        record = run_benchmark(scale, bench_file, device)
+        print(f"[speed] {record['status']}: {record['error'] or bench_file}", flush=True)
+
+    if not args.dry_run:
+        filled = tables.write_tables(sweeps, out, scale)
+        for f in filled:
+            print(f"[table] {f.table.number} {f.table.key}: {f.filled}/{len(f.table.cells)} cells "
+                  f"-> {out / (f.table.key + '.md')}", flush=True)
+        print(f"robustloc.reproduce: {time.monotonic() - start:.0f} s; all tables in "
+              f"{out / 'tables.md'} and {out / 'tables.tex'}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
