@@ -142,13 +142,20 @@ class RobustLocModule(pl.LightningModule):
         return self.model(images)
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        # The forward pass updates batch-norm statistics even when the loss turns out NaN;
+        # keep a copy (a few thousand numbers) so that a NaN batch leaves no trace in last.ckpt.
+        buffers = [b for b in self.model.buffers() if b.is_floating_point()]
+        backup = [b.detach().clone() for b in buffers]
         outputs = self.model(batch["images"])
         total, components = self.loss(outputs, batch["t"], batch["r"])
         bad = not bool(torch.isfinite(total.detach()))
         if self.trainer.strategy.reduce_boolean_decision(bad, all=False):
+            with torch.no_grad():
+                for b, saved in zip(buffers, backup, strict=True):
+                    b.copy_(saved)
             parts = ", ".join(f"{k}={float(v):.4g}" for k, v in components.items())
             raise NonFiniteLossError(
-                f"non-finite training loss ({float(total):.4g}; {parts}) at epoch "
+                f"non-finite training loss ({float(total.detach()):.4g}; {parts}) at epoch "
                 f"{self.current_epoch}, step {self.global_step}: this batch did not update the "
                 "weights. Lower the learning rate or check the data, then resume from last.ckpt."
             )

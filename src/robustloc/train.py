@@ -23,6 +23,7 @@ from typing import Any
 import hydra
 import lightning.pytorch as pl
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
 from hydra.types import RunMode
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import ModelCheckpoint, ProgressBar
@@ -37,29 +38,34 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "conf")
 METRICS = ("t_mean", "t_median", "r_mean", "r_median")
 
 
+def _make(node: DictConfig, **kwargs: Any) -> Any:
+    """``instantiate`` with the constructor's own error (e.g. a ValueError naming the bad
+    argument) instead of Hydra's wrapper around it."""
+    try:
+        return instantiate(node, _convert_="all", **kwargs)
+    except InstantiationException as exc:
+        if isinstance(exc.__cause__, Exception):
+            raise exc.__cause__ from None
+        raise
+
+
 class Built:
     """Everything a run needs, instantiated from one config."""
 
     def __init__(self, cfg: DictConfig) -> None:
-        self.datamodule: pl.LightningDataModule = instantiate(cfg.data, _convert_="all")
-        model = instantiate(cfg.model, _convert_="all")
-        loss = instantiate(cfg.loss, _convert_="all")
-        optimizer = instantiate(cfg.optimizer, _convert_="all")
-        scheduler = instantiate(cfg.scheduler, _convert_="all") if cfg.get("scheduler") else None
-        self.module: pl.LightningModule = instantiate(
-            cfg.module, model=model, loss=loss, optimizer=optimizer, scheduler=scheduler,
-            _convert_="all",
+        self.datamodule: pl.LightningDataModule = _make(cfg.data)
+        scheduler = _make(cfg.scheduler) if cfg.get("scheduler") else None
+        self.module: pl.LightningModule = _make(
+            cfg.module, model=_make(cfg.model), loss=_make(cfg.loss),
+            optimizer=_make(cfg.optimizer), scheduler=scheduler,
         )
-        callbacks = [instantiate(node, _convert_="all")
-                     for node in (cfg.get("callbacks") or {}).values()
+        callbacks = [_make(node) for node in (cfg.get("callbacks") or {}).values()
                      if node is not None and node.get("_target_")]
-        loggers = [instantiate(node, _convert_="all")
-                   for node in (cfg.get("logger") or {}).values() if node is not None]
+        loggers = [_make(node) for node in (cfg.get("logger") or {}).values() if node]
         self.checkpoint = next((c for c in callbacks if isinstance(c, ModelCheckpoint)), None)
-        self.trainer: pl.Trainer = instantiate(
+        self.trainer: pl.Trainer = _make(
             cfg.trainer, callbacks=callbacks, logger=loggers or False,
             enable_progress_bar=any(isinstance(c, ProgressBar) for c in callbacks),
-            _convert_="all",
         )
 
 

@@ -1,0 +1,94 @@
+"""The demo: ``python -m robustloc.demo`` (``make demo``).
+
+Generates the synthetic ``synth_loop`` scene (cached under ``$DATA_ROOT``, default ``data/``),
+trains a small RobustLoc on the CPU with ``experiment=demo`` (a few minutes), tests the best
+checkpoint, and prints the test errors of each test traversal beside the mean-pose baseline.
+The run folder (checkpoints, ``results.json``, TUM trajectories and ``trajectories.png``) is
+``outputs/demo/<date>_<time>``. Extra arguments are Hydra overrides, e.g.
+``python -m robustloc.demo trainer.max_epochs=2``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from datetime import datetime
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+
+from robustloc.baselines_mean import scene_mean_pose_errors
+from robustloc.data.synthetic import generate_scene
+from robustloc.train import CONFIG_DIR, run
+
+__all__ = ["format_table", "main"]
+
+METRICS = ("t_mean", "t_median", "r_mean", "r_median")
+
+
+def format_table(model: dict[str, dict[str, float]], baseline: dict[str, dict[str, float]],
+                 model_name: str = "RobustLoc") -> str:
+    """A plain-text table: one row per test sequence (and ``all``), the model's and the
+    baseline's mean / median translation (m) and rotation (deg) errors side by side."""
+    header_a = f"{'':<12}| {model_name:^35} | {'mean-pose baseline':^35}"
+    header_b = f"{'sequence':<12}|" + (" t_mean t_median  r_mean r_median |" * 2).rstrip("|")
+    sub = f"{'':<12}|" + ("    (m)      (m)   (deg)    (deg) |" * 2).rstrip("|")
+    lines = [header_a, header_b, sub, "-" * len(header_b)]
+    for name in model:
+        cells = []
+        for table in (model, baseline):
+            row = table.get(name, {})
+            cells.append(" ".join(f"{row.get(k, float('nan')):>{w}.2f}"
+                                  for k, w in zip(METRICS, (7, 8, 7, 8), strict=True)))
+        lines.append(f"{name:<12}| {cells[0]} | {cells[1]}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m robustloc.demo", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data-root", default=os.environ.get("DATA_ROOT", "data"),
+                        help="where the synthetic scene is generated/cached (default: "
+                             "$DATA_ROOT or data)")
+    parser.add_argument("--output", default="outputs/demo",
+                        help="parent folder of the run folder (default: outputs/demo)")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. trainer.max_epochs=2")
+    args = parser.parse_args(argv)
+
+    start = time.perf_counter()
+    run_dir = Path(args.output) / datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
+    overrides = ["experiment=demo", f"data_root={args.data_root}", *args.overrides]
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose("config", overrides=[*overrides, f"run_dir={run_dir}"])
+    data = cfg.data
+    print(f"robustloc demo: scene {data.scene} in {data.root} (generated once, then cached)",
+          flush=True)
+    generate_scene(data.root, data.scene, progress=True)
+    scene_s = time.perf_counter() - start
+
+    print(f"robustloc demo: training ({' '.join(overrides)}) into {run_dir}", flush=True)
+    run(cfg, overrides=overrides, mode="train")
+    results = json.loads((run_dir / "results.json").read_text())
+    model = dict(results["test_per_sequence"])
+    model["all"] = results["test"]
+    baseline = scene_mean_pose_errors(data.root, data.scene, list(data.train_sequences),
+                                      list(data.test_sequences))
+    total_s = time.perf_counter() - start
+
+    print()
+    print(f"Test errors on {data.scene} (every test frame scored; mean-pose baseline = the "
+          "training split's mean pose for every frame)")
+    print(format_table(model, baseline))
+    print()
+    print(f"trajectory plot: {run_dir / 'trajectories' / 'trajectories.png'}")
+    print(f"results:         {run_dir / 'results.json'}")
+    print(f"time: {total_s / 60:.1f} min in all ({scene_s:.0f} s scene generation or cache "
+          f"check, {total_s - scene_s:.0f} s training and testing)")
+    return {"results": results, "baseline": baseline, "run_dir": str(run_dir),
+            "seconds": total_s}
+
+
+if __name__ == "__main__":
+    main()
