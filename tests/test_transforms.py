@@ -90,3 +90,27 @@ def test_bad_options_are_refused():
         FrameTransform(32, 40)
     with pytest.raises(ValueError, match=r"\(N, 3, H, W\)"):
         FrameTransform(32)(torch.zeros(3, 32, 32, dtype=torch.uint8))
+
+
+@pytest.mark.parametrize("shift", [-0.5, -0.2, 0.0, 0.13, 0.45])
+def test_hue_shift_matches_torchvision(shift):
+    import torchvision.transforms.v2.functional as TF
+
+    from robustloc.data.transforms import adjust_hue
+
+    frame = torch.rand(3, 16, 20, generator=torch.Generator().manual_seed(3))
+    torch.testing.assert_close(adjust_hue(frame, shift), TF.adjust_hue(frame, shift),
+                               atol=1e-5, rtol=0)
+
+
+def test_jitter_factors_are_drawn_per_frame_in_torchvision_ranges():
+    from robustloc.data.transforms import ColorJitter
+
+    torch.manual_seed(0)
+    frames = torch.full((64, 3, 4, 4), 0.25)
+    out = ColorJitter(brightness=0.5)(frames)
+    factors = out[:, 0, 0, 0] / 0.25
+    assert factors.min() >= 0.5 - 1e-6 and factors.max() <= 1.5 + 1e-6
+    assert factors.std() > 0.2  # one factor per frame, not one per window
+    with pytest.raises(ValueError, match="hue"):
+        ColorJitter(hue=0.7)
