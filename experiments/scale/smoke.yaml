@@ -21,19 +21,28 @@ model:
 data:
   # The paper's frame count (see robustloc.tables.PAPER_FRAMES); the frames table sweeps it.
   n_frames: 9
-  image_size: 32
-  batch_size: 8
-  eval_batch_size: 32
+  # 48 px is the smallest shorter side whose stage-4 map is 2 x 2 (32 px gives 1 x 1, where the
+  # grid and self-cross graphs of Table 5 would degenerate).
+  image_size: 48
+  batch_size: 4
+  eval_batch_size: 16
   num_workers: 0
   persistent_workers: false
 
 trainer:
   max_epochs: 1
-  limit_train_batches: 12
+  limit_train_batches: 10
   limit_val_batches: 2
   limit_test_batches: 6
   num_sanity_val_steps: 0
   log_every_n_steps: 4
+
+callbacks:
+  # Smoke runs are only read for their results.json: keep one weights-only checkpoint (51 MB,
+  # not 2 x 154 MB with the optimiser state) for the test of the best model.
+  model_checkpoint:
+    save_last: false
+    save_weights_only: true
 
 hydra:
   sweep:

@@ -49,8 +49,8 @@ SMOKE_PERTURBED = {
     "synth_robotcar_medium": ("synth_robotcar", "medium"),
     "synth_robotcar_hard": ("synth_robotcar", "hard"),
 }
-#: Shorter side of the rendered smoke scenes (the smoke scale feeds the network 32 px).
-SMOKE_RENDER_SIZE = 64
+#: Shorter side of the rendered smoke scenes: the size experiments/scale/smoke.yaml feeds the net.
+SMOKE_RENDER_SIZE = 48
 
 
 def choose_scale(arg: str | None, env: Mapping[str, str]) -> tuple[Scale, str]:
