@@ -1,0 +1,182 @@
+"""``robustloc-stream`` (``python -m robustloc.inference``): localise a folder of images or a video
+frame by frame with a trained checkpoint, and write the trajectory as a TUM file.
+
+::
+
+    robustloc-stream --checkpoint runs/x/checkpoints/last.ckpt --input frames/ --output est.tum
+    robustloc-stream --checkpoint model.ckpt --config run/.hydra/config.yaml --input drive.mp4 \\
+        --output est.tum --window centred
+
+The network is rebuilt from the run's config (``--config``; by default the Hydra
+``.hydra/config.yaml`` or Lightning CLI ``config.yaml`` found beside the checkpoint or up to
+three folders above it, or a YAML file of ``RobustLoc`` arguments); its weights, translation
+statistics and rotation representation come from the checkpoint. The window (``n_frames``,
+``skip``) and image size default to the run's data config.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch import nn
+
+from robustloc.data.poses import PoseStats
+from robustloc.data.transforms import FrameTransform
+from robustloc.inference.sources import iter_frames
+from robustloc.inference.streaming import WINDOWS, StreamingLocalizer
+from robustloc.trajectory import write_tum
+
+__all__ = ["LoadedModel", "find_run_config", "load_checkpoint", "main"]
+
+CONFIG_NAMES = (".hydra/config.yaml", "config.yaml")
+DATA_KEYS = ("n_frames", "skip", "image_size", "crop_size")
+
+
+@dataclass
+class LoadedModel:
+    """A network rebuilt from a checkpoint: the model (eval mode), the training split's
+    statistics, and the data settings of the run (``n_frames``, ``skip``, ``image_size``,
+    ``crop_size``; those the config does not give are absent)."""
+
+    model: nn.Module
+    stats: PoseStats
+    data: dict
+
+
+def find_run_config(checkpoint: str | os.PathLike) -> Path | None:
+    """The Hydra or Lightning CLI config of the run that wrote ``checkpoint``, if one lies in
+    its folder or up to three folders above it."""
+    folder = Path(checkpoint).resolve().parent
+    for parent in [folder, *folder.parents][:4]:
+        for name in CONFIG_NAMES:
+            if (parent / name).is_file():
+                return parent / name
+    return None
+
+
+def _import(path: str) -> type:
+    module, _, name = path.rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError):
+        raise ValueError(f"cannot import the model class {path!r}") from None
+
+
+def _model_node(cfg: DictConfig, path: Path) -> tuple[str, dict, dict]:
+    """(class path, constructor arguments, data node) of the network in a run config."""
+    if "model" not in cfg:
+        return "robustloc.models.RobustLoc", OmegaConf.to_container(cfg, resolve=True), {}
+    node = cfg.model
+    data = cfg.get("data") or {}
+    if "init_args" in data:
+        data = data.init_args
+    if "_target_" in node:
+        kwargs = OmegaConf.to_container(node, resolve=True)
+        return kwargs.pop("_target_"), kwargs, data
+    if "init_args" in node:  # Lightning CLI with a subclass-mode LightningModule
+        node = node.init_args
+    if "model" in node and "class_path" in node.model:
+        kwargs = OmegaConf.to_container(node.model.get("init_args") or {}, resolve=True)
+        return node.model.class_path, kwargs, data
+    raise ValueError(f"{path}: no network found (expected model._target_ of a Hydra run, "
+                     "model.model.class_path of a Lightning CLI config, or RobustLoc arguments)")
+
+
+def load_checkpoint(checkpoint: str | os.PathLike, config: str | os.PathLike | None = None,
+                    device: str | torch.device = "cpu") -> LoadedModel:
+    """Rebuild the network of a robustloc checkpoint (see the module docstring)."""
+    checkpoint = Path(checkpoint)
+    if not checkpoint.is_file():
+        raise FileNotFoundError(f"{checkpoint}: checkpoint not found")
+    config_path = Path(config) if config is not None else find_run_config(checkpoint)
+    if config_path is None:
+        raise FileNotFoundError(
+            f"{checkpoint}: no run config beside it; pass --config (a Hydra run's "
+            ".hydra/config.yaml, a Lightning CLI config.yaml, or a YAML of RobustLoc arguments)")
+    if not config_path.is_file():
+        raise FileNotFoundError(f"{config_path}: config file not found")
+    try:
+        ckpt = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    except Exception as err:
+        raise ValueError(f"{checkpoint}: not a readable checkpoint ({str(err).splitlines()[0]})"
+                         ) from None
+    if not isinstance(ckpt, dict) or "state_dict" not in ckpt or "pose_stats" not in ckpt:
+        raise ValueError(f"{checkpoint}: expected a robustloc checkpoint with 'state_dict' and "
+                         "'pose_stats' (written by RobustLocModule)")
+    cfg = OmegaConf.load(config_path)
+    class_path, kwargs, data = _model_node(cfg, config_path)
+    if "rotation" in ckpt:
+        kwargs["rotation"] = ckpt["rotation"]
+    model = _import(class_path)(**kwargs)
+    state = {k[len("model."):]: v for k, v in ckpt["state_dict"].items() if k.startswith("model.")}
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    if missing or unexpected:
+        raise ValueError(f"{checkpoint}: weights do not fit the network of {config_path} "
+                         f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
+    saved = ckpt["pose_stats"]
+    stats = PoseStats(saved["mean"], saved["std"], saved.get("source", ""))
+    settings = {k: OmegaConf.select(data, k) if isinstance(data, DictConfig) else data.get(k)
+                for k in DATA_KEYS}
+    return LoadedModel(model.to(device).eval(), stats,
+                       {k: v for k, v in settings.items() if v is not None})
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="robustloc-stream",
+        description="Localise a folder of images or a video frame by frame; write a TUM file.")
+    p.add_argument("--checkpoint", required=True, help="a .ckpt written by robustloc")
+    p.add_argument("--config", help="the run's config (default: found beside the checkpoint)")
+    p.add_argument("--input", required=True,
+                   help="a folder of images (ordered by integer name or natural order) or a video")
+    p.add_argument("--output", required=True, help="TUM trajectory file to write")
+    p.add_argument("--window", choices=WINDOWS, default="causal",
+                   help="causal: past frames only, no delay; centred: training's windows, "
+                        "delayed by (n_frames // 2) * skip frames (default: causal)")
+    p.add_argument("--n-frames", type=int, help="frames per window (default: the run's)")
+    p.add_argument("--skip", type=int, help="frames between window frames (default: the run's)")
+    p.add_argument("--image-size", type=int, help="shorter side after resizing (default: the "
+                                                  "run's, else 128)")
+    p.add_argument("--crop-size", type=int, help="centre crop (default: the run's)")
+    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    p.add_argument("--live", action="store_true", help="print each pose (TUM line) when emitted")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``robustloc-stream``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        loaded = load_checkpoint(args.checkpoint, args.config, args.device)
+        data = loaded.data
+        n_frames = args.n_frames or data.get("n_frames", 5)
+        skip = args.skip or data.get("skip", 10)
+        image_size = args.image_size or data.get("image_size", 128)
+        crop_size = args.crop_size or data.get("crop_size")
+        transform = FrameTransform(image_size, crop_size)
+        localizer = StreamingLocalizer(loaded.model, loaded.stats, n_frames, skip, args.window,
+                                       transform)
+        timestamps, ts, qs = [], [], []
+        for pose in localizer.run(iter_frames(args.input)):
+            timestamps.append(pose.timestamp)
+            ts.append(pose.t)
+            qs.append(pose.q)
+            if args.live:
+                (qw, qx, qy, qz), (x, y, z) = pose.q, pose.t
+                print(f"{pose.timestamp} {x:.6f} {y:.6f} {z:.6f} {qx:.6f} {qy:.6f} {qz:.6f} "
+                      f"{qw:.6f}", flush=True)
+        write_tum(args.output, np.asarray(timestamps), np.stack(ts), np.stack(qs))
+    except (OSError, ValueError, ImportError) as err:
+        print(f"robustloc-stream: {err}", file=sys.stderr)
+        return 1
+    print(f"robustloc-stream: {len(timestamps)} poses ({args.window} windows of {n_frames} "
+          f"frames, skip {skip}) -> {args.output}", file=sys.stderr)
+    return 0
