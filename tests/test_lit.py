@@ -215,3 +215,14 @@ def test_mean_pose_baseline_closed_form():
     errors = mean_pose_errors(train, np.stack([pose(5.0, 0.0), pose(8.0, 90.0)]))
     assert errors["t_mean"] == pytest.approx(1.5) and errors["t_median"] == pytest.approx(1.5)
     assert errors["r_mean"] == pytest.approx(45.0) and errors["r_median"] == pytest.approx(45.0)
+
+
+def test_shared_trunk_evaluation_scores_like_the_plain_forward(tiny_root, tmp_path):
+    scores, modules = [], []
+    for shared in (True, False):
+        modules.append(_module(shared_trunk=shared, trajectory_dir=str(tmp_path / str(shared))))
+        scores.append(_trainer(tmp_path).test(modules[-1], datamodule=_data(tiny_root))[0])
+    assert scores[0] == pytest.approx(scores[1], rel=1e-5)
+    assert modules[1].shared is None
+    # Each of the 2 x 24 test frames went through the trunk once, not once per window (3x).
+    assert modules[0].shared.trunk_frames == 48

@@ -206,3 +206,14 @@ def test_console_multirun_over_graphs(tiny_root, tmp_path):
         assert f"graph={graph}" in res["overrides"]
         saved = OmegaConf.load(sweep / str(job) / ".hydra" / "config.yaml")
         assert saved.model.graph == graph  # the group reaches the model's constructor argument
+
+
+def test_same_seed_same_run_other_seed_other_run(tiny_root, tmp_path):
+    def val(seed: int, name: str) -> dict:
+        run(_cfg(tiny_root, tmp_path / name, "trainer.fast_dev_run=true",
+                 "trainer.deterministic=true", f"seed={seed}"))
+        return _results(tmp_path / name)["val"]
+
+    first = val(0, "a")
+    assert val(0, "b") == first
+    assert val(1, "c") != first

@@ -29,6 +29,7 @@ from torch import nn
 
 from robustloc.data.poses import PoseStats
 from robustloc.geometry import matrix_to_quaternion, quaternion_to_matrix
+from robustloc.inference import SharedTrunk
 from robustloc.losses import RobustLocLoss
 from robustloc.metrics import PoseErrors
 from robustloc.trajectory import plot_trajectories, write_tum
@@ -64,6 +65,10 @@ class RobustLocModule(pl.LightningModule):
         monitor: metric a plateau scheduler watches (the checkpoint callback watches it too).
         trajectory_dir: where ``test`` writes the TUM trajectories and the plot; default
             ``<trainer.log_dir>/trajectories``.
+        shared_trunk: in validation, test and predict, run each frame through the network's
+            per-frame trunk once although it appears in up to N windows
+            (:class:`~robustloc.inference.SharedTrunk`; same outputs to float32 rounding).
+            Needs ``model.trunk`` / ``model.head``; ignored for models without them.
     """
 
     def __init__(
@@ -75,6 +80,7 @@ class RobustLocModule(pl.LightningModule):
         scheduler_interval: str = "epoch",
         monitor: str = "val/t_median",
         trajectory_dir: str | None = None,
+        shared_trunk: bool = True,
     ) -> None:
         super().__init__()
         if scheduler_interval not in ("epoch", "step"):
@@ -88,6 +94,9 @@ class RobustLocModule(pl.LightningModule):
         self.scheduler_interval = scheduler_interval
         self.monitor = monitor
         self.trajectory_dir = trajectory_dir
+        splittable = callable(getattr(model, "trunk", None)) and callable(
+            getattr(model, "head", None))
+        self.shared = SharedTrunk() if shared_trunk and splittable else None
         self.stats: PoseStats | None = None
         self.val_errors = PoseErrors()
         self._test_rows: list[dict[str, torch.Tensor]] = []
@@ -196,9 +205,24 @@ class RobustLocModule(pl.LightningModule):
                                  "monitor": self.monitor}}
 
     # ------------------------------------------------------------------------ evaluation
+    def _evaluate(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        if self.shared is not None and "sequence" in batch and "frames" in batch:
+            return self.shared(self.model, batch["images"], batch["sequence"], batch["frames"])
+        return self.model(batch["images"])
+
+    def _reset_shared(self) -> None:
+        if self.shared is not None:
+            self.shared.reset()
+
+    def on_validation_epoch_start(self) -> None:
+        self._reset_shared()
+
+    def on_predict_epoch_start(self) -> None:
+        self._reset_shared()
+
     def _centre_poses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Loss and centre-frame poses of a batch: metres (float64) and unit quaternions."""
-        outputs = self.model(batch["images"])
+        outputs = self._evaluate(batch)
         total, _ = self.loss(outputs, batch["t"], batch["r"])
         pred = outputs[self.model.output_level]
         c = pred.shape[1] // 2
@@ -233,6 +257,7 @@ class RobustLocModule(pl.LightningModule):
         })
 
     def on_test_epoch_start(self) -> None:
+        self._reset_shared()
         self._test_rows = []
 
     def on_test_epoch_end(self) -> None:
@@ -294,8 +319,8 @@ class RobustLocModule(pl.LightningModule):
         """Poses of every frame of every window: ``t`` (B, N, 3) metres float64, ``q`` (B, N, 4)
         unit quaternions, ``poses`` (B, N, 4, 4) camera-to-world float64; the batch's
         ``sequence``, ``frames`` and ``timestamps`` are passed through when present."""
-        images = batch["images"] if isinstance(batch, dict) else batch
-        pred = self.model(images)[self.model.output_level].double()
+        outputs = self._evaluate(batch) if isinstance(batch, dict) else self.model(batch)
+        pred = outputs[self.model.output_level].double()
         t = self._require_stats().denormalize(pred[..., :3])
         q = self.model.rotation.decode(pred[..., 3:])
         poses = torch.zeros(*t.shape[:-1], 4, 4, dtype=torch.float64, device=t.device)

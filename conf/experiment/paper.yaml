@@ -1,0 +1,32 @@
+# @package _global_
+# The paper's training settings (RobustLoc, AAAI 2023, "Implementation"): ResNet34 pre-trained on
+# ImageNet, shorter side 128, batch 64, Adam lr 2e-4 / weight decay 5e-4, 300 epochs, 8 attention
+# heads, t0=0, t1=1, t2=2, one GPU. 9 frames: the paper's Loop (cross-day) result (4.68 m) is the
+# 9-frame column of its frames table (11 is its maximum). Pick the data on the command line:
+#   DATA_ROOT=/prepared robustloc-train experiment=paper data=robotcar_loop_cross_day
+# The ImageNet weights must be in the local torchvision cache (nothing is downloaded).
+defaults:
+  - override /trainer: gpu
+  - override /optimizer: adam
+  - override /progress_bar: tqdm
+
+model:
+  backbone: resnet34
+  weights: imagenet
+  heads: 8
+  t0: 0.0
+  t1: 1.0
+  t2: 2.0
+
+data:
+  n_frames: 9
+  image_size: 128
+  batch_size: 64
+  num_workers: 8
+
+optimizer:
+  lr: 2.0e-4
+  weight_decay: 5.0e-4
+
+trainer:
+  max_epochs: 300
