@@ -193,7 +193,9 @@ def test_loggers_receive_the_trajectory_plot(tiny_root, tmp_path, monkeypatch):
 
 def test_console_multirun_over_graphs(tiny_root, tmp_path):
     sweep = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "robustloc.train", "-m", "graph=complete,grid,self_cross",
+    script = Path(sys.executable).with_name("robustloc-train")  # the console script
+    launcher = [str(script)] if script.is_file() else [sys.executable, "-m", "robustloc.train"]
+    cmd = [*launcher, "-m", "graph=complete,grid,self_cross",
            f"data_root={tiny_root}", *TINY, "trainer.fast_dev_run=true",
            f"hydra.sweep.dir={sweep}", "hydra.sweep.subdir=${hydra.job.num}"]
     env = {**os.environ, "HYDRA_FULL_ERROR": "1"}
