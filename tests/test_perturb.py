@@ -95,12 +95,12 @@ def test_offline_scene_corrupts_test_sequences_and_links_the_rest(tmp_path):
         frames.append(y)
     assert (out / "train").is_symlink()
     assert read_sequence(out / "train").poses[0, 0, 3] == 0.0
-    # a rerun from scratch reproduces every image exactly
+    # a rerun from scratch, in two worker processes, reproduces every image exactly
     for p in noisy.image_paths:
         p.unlink()
     (out / "test" / "meta.json").unlink()
     perturb_scene(tmp_path, "loop", "loop_hard", ["test"], "hard", severity=2, seed=1,
-                  progress=False)
+                  workers=2, progress=False)
     for p, y in zip(read_sequence(out / "test").image_paths, frames, strict=True):
         np.testing.assert_array_equal(np.asarray(Image.open(p)), y)
     json.loads((out / "test" / "meta.json").read_text())

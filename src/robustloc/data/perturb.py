@@ -134,6 +134,11 @@ def frame_seed(seed: int, sequence: str, timestamp: int) -> int:
     return _seed32(seed, zlib.crc32(sequence.encode()), int(timestamp))
 
 
+def _init_worker() -> None:
+    # One intra-op thread per worker process: the workers already use every core.
+    torch.set_num_threads(1)
+
+
 def _perturb_task(task: tuple[str, str, tuple, tuple, int, int]) -> list[str]:
     src, dst, choose, always, severity, seed = task
     preset = PerturbationPreset(tuple(choose), tuple(always))
@@ -169,7 +174,8 @@ def perturb_sequence(
          frame_seed(seed, seq.name, ts))
         for ts, p in zip(seq.timestamps.tolist(), seq.image_paths, strict=True)
     ]
-    applied = run_parallel(_perturb_task, tasks, workers, desc=dst_dir.name, progress=progress)
+    applied = run_parallel(_perturb_task, tasks, workers, desc=dst_dir.name, progress=progress,
+                           initializer=_init_worker if workers > 1 else None)
     counts: dict[str, int] = {}
     for kinds in applied:
         for kind in kinds:
