@@ -247,3 +247,35 @@ def test_reproduce_dry_run_launches_only_missing_cells(tmp_path, capsys):
     assert "+sweep=smoke/rotation rotation=quat,lie,matrix\n" in out
     assert "$ python -m robustloc.train -m --config-dir" in out
     assert sys.executable not in out
+
+
+def test_speed_row_is_1000_over_the_median_forward_ms_of_the_benchmark(tmp_path, monkeypatch):
+    fake = tmp_path / "bench_network.py"
+    fake.write_text(
+        "LATENCY = {3: [10.0, 30.0, 20.0], 5: [40.0, 40.0, 50.0], 7: [80.0] * 3,\n"
+        "           9: [100.0] * 3, 11: [125.0, 999.0, 125.0]}\n"
+        "class Case:\n"
+        "    def __init__(self, model_name, backbone, n, size, device):\n"
+        "        assert (model_name, backbone, size) == ('robustloc', 'resnet34', 128)\n"
+        "        self.times = iter(LATENCY[n])\n"
+        "    def forward(self):\n"
+        "        return None\n"
+        "    def timed(self, fn):\n"
+        "        fn()\n"
+        "        return next(self.times)\n")
+    monkeypatch.setattr(reproduce, "BENCHMARK", fake)
+    out = tmp_path / "frames" / "benchmark.json"
+    record = reproduce.run_benchmark(out, "cpu", 3)
+    assert record["status"] == "ok" and record["device"].startswith("cpu (")
+    assert record["iters_per_s"] == {"3": 50.0, "5": 25.0, "7": 12.5, "9": 10.0, "11": 8.0}
+    cells = TABLES["frames"].sections[0].rows[0].ours
+    results = SweepResults(tmp_path, "smoke")
+    assert [results.value(c) for c in cells] == ["50.0", "25.0", "12.5", "10.0", "8.0"]
+
+
+def test_a_broken_benchmark_is_a_failed_record_that_the_table_notes(tmp_path, monkeypatch):
+    monkeypatch.setattr(reproduce, "BENCHMARK", tmp_path / "missing.py")
+    record = reproduce.run_benchmark(tmp_path / "frames" / "benchmark.json", "cpu", 1)
+    assert record["status"] == "failed" and "FileNotFoundError" in record["error"]
+    value = SweepResults(tmp_path, "smoke").value(TABLES["frames"].sections[0].rows[0].ours[0])
+    assert value.reason.startswith("benchmark failed: FileNotFoundError: ")

@@ -10,7 +10,7 @@
    of the training app (``python -m robustloc.train -m --config-dir experiments
    +sweep=<scale>/<name> <key>=<v1>,<v2>``); a finished cell is never trained again, a failed one is
    tried again. Runs land in ``$SWEEPS_DIR/<scale>/<name>/<override_dirname>``.
-3. Speed. ``benchmarks/bench_network.py`` on this machine, written to
+3. Speed. The forward timing of ``benchmarks/bench_network.py`` on this machine, written to
    ``$SWEEPS_DIR/<scale>/frames/benchmark.json`` (kept once it succeeded; ``--bench`` re-measures).
 4. Tables. :func:`robustloc.tables.write_tables` into ``--out`` (default ``tables/<scale>``).
 
@@ -21,10 +21,12 @@ when it is not.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import itertools
 import json
 import os
 import shlex
+import statistics
 import subprocess
 import sys
 import time
@@ -170,29 +172,46 @@ def sweep_command(scale: Scale, sweep: str, group: Mapping[str, Sequence[str]],
     return cmd + list(extra)
 
 
-def run_benchmark(scale: Scale, out: Path, device: str) -> dict:
-    """Run ``benchmarks/bench_network.py`` for the frame counts of Table 6; write and return
+def run_benchmark(out: Path, device: str, repeats: int) -> dict:
+    """Table 6's speed row: for each frame count, 1000 / the median eval-mode forward latency (ms)
+    of one window (batch 1) of the paper's model (ResNet34, 128 x 128 px), timed by the ``Case``
+    of ``benchmarks/bench_network.py`` (its forward-pass measurement, without the training-step
+    and backbone-only timings that the full benchmark adds) on this machine. Writes and returns
     ``benchmark.json`` as :class:`robustloc.tables.BenchCell` reads it."""
-    counts = [str(n) for n in tables.FRAME_COUNTS]
-    with_json = out.with_suffix(".raw.json")
-    cmd = [sys.executable, str(BENCHMARK), "--frames", *counts, "--device", device,
-           "--json", str(with_json)]
-    record: dict = {"status": "failed", "error": None, "device": device,
-                    "command": shlex.join(["python", *[str(c) for c in cmd[1:]]]),
-                    "iters_per_s": {}}
-    if not BENCHMARK.is_file():
-        record["error"] = f"{BENCHMARK.relative_to(REPO)} does not exist"
-    else:
-        proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
-        if proc.returncode != 0:
-            tail = (proc.stderr or proc.stdout).strip().splitlines()
-            record["error"] = (f"exit {proc.returncode}: {tail[-1] if tail else 'no output'}")
-        else:
-            raw = json.loads(with_json.read_text())
-            record.update(status="ok", device=raw.get("device", device),
-                          iters_per_s={str(k): float(v) for k, v in raw["iters_per_s"].items()})
+    command = (f"benchmarks/bench_network.py Case('robustloc', 'resnet34', N, 128, '{device}')"
+               f".forward, median of {repeats} after one warm-up")
+    record: dict = {"status": "failed", "error": None, "device": device, "command": command,
+                    "iters_per_s": {}, "forward_ms": {}}
+    try:
+        spec = importlib.util.spec_from_file_location("bench_network", BENCHMARK)
+        if spec is None or spec.loader is None or not BENCHMARK.is_file():
+            raise FileNotFoundError(f"{BENCHMARK} does not exist")
+        bench = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(bench)
+        import torch
+
+        for n in tables.FRAME_COUNTS:
+            case = bench.Case("robustloc", "resnet34", n, 128, device)
+            case.forward()  # warm-up
+            ms = statistics.median(case.timed(case.forward) for _ in range(repeats))
+            record["forward_ms"][str(n)] = ms
+            record["iters_per_s"][str(n)] = 1000.0 / ms
+            print(f"[speed] {n} frames: {ms:.1f} ms per window", flush=True)
+        threads = f", {torch.get_num_threads()} torch threads" if device == "cpu" else ""
+        name = torch.cuda.get_device_name(device) if device.startswith("cuda") else platform()
+        record.update(status="ok", device=f"{device} ({name}{threads})")
+    except Exception as exc:  # recorded in the table's note, the other tables are unaffected
+        record["error"] = f"{type(exc).__name__}: {exc}"
     atomic_write(out, json.dumps(record, indent=2) + "\n")
     return record
+
+
+def platform() -> str:
+    """The CPU model and core count of this machine, for the speed note."""
+    model = next((line.split(":", 1)[1].strip() for line in
+                  Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name")),
+                 "unknown CPU") if Path("/proc/cpuinfo").is_file() else "unknown CPU"
+    return f"{model}, {os.cpu_count()} cores"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -217,6 +236,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--bench-device", default=None,
                         help="device of the speed benchmark (default: cpu at smoke, cuda at paper)")
     parser.add_argument("--bench", action="store_true", help="re-measure the speed even if done")
+    parser.add_argument("--bench-repeats", type=int, default=None,
+                        help="timed calls per frame count (default: 3 at smoke, 20 at paper)")
     parser.add_argument("--no-data", action="store_true", help="skip the data step")
     parser.add_argument("--dry-run", action="store_true",
                         help="print what would run (data check, commands) and run nothing")
@@ -272,7 +293,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"[speed] would write {bench_file}", flush=True)
     elif args.bench or not isinstance(bench, dict):
         device = args.bench_device or ("cpu" if scale == "smoke" else "cuda")
-        record = run_benchmark(scale, bench_file, device)
+        repeats = args.bench_repeats or (3 if scale == "smoke" else 20)
+        record = run_benchmark(bench_file, device, repeats)
         print(f"[speed] {record['status']}: {record['error'] or bench_file}", flush=True)
 
     if not args.dry_run:
