@@ -169,3 +169,47 @@ def test_corrupt_image_is_named(tmp_path):
     dm = make(tmp_path, train_sequences=["a"], test_sequences=["b"])
     with pytest.raises(ValueError, match=rf"{bad.name}: not a readable PNG"):
         list(dm.test_dataloader())
+
+
+def test_real_scene_configs_instantiate_and_match_the_paper_splits():
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from robustloc.data.splits import PAPER_SPLITS
+
+    conf_dir = Path(__file__).resolve().parents[1] / "conf" / "data"
+    paper = Path(__file__).resolve().parents[2] / "shared" / "paper" / "robustloc_aaai23.tex"
+    tex = paper.read_text() if paper.is_file() else None
+    for name, split in PAPER_SPLITS.items():
+        cfg = OmegaConf.load(conf_dir / f"{name}.yaml")
+        assert set(cfg) == {"_target_", "root", "scene", "train_sequences", "test_sequences"}
+        cfg.root = "unused"
+        dm = instantiate(cfg)
+        assert isinstance(dm, PoseDataModule) and dm.scene == split.scene
+        assert dm.train_sequences == list(split.train)
+        assert dm.test_sequences == list(split.test)
+        if tex is not None:
+            assert _paper_table(tex, HEADINGS[name]) == (list(split.train), list(split.test))
+
+
+HEADINGS = {"robotcar_loop_cross_day": "Loop (cross-day)",
+            "robotcar_loop_within_day": "Loop (within-day)", "robotcar_full": "Full",
+            "4seasons_business_campus": "Business Campus",
+            "4seasons_neighborhood": "Neighborhood", "4seasons_old_town": "Old Town",
+            "robotcar_perturbed_medium": "Medium", "robotcar_perturbed_hard": "Hard"}
+
+
+def _paper_table(tex: str, heading: str) -> tuple[list[str], list[str]]:
+    """(train, test) of one block of the supplement's split tables, read from the LaTeX."""
+    import re
+
+    block = re.search(r"\\midrule\s*\n" + re.escape(heading) + r"\s*\n(.*?)\\(?:mid|bottom)rule",
+                      tex, re.S)
+    assert block is not None, heading
+    train, test = [], []
+    for row in block.group(1).splitlines():
+        cells = [c.strip().rstrip("\\").strip() for c in row.split("&")]
+        if len(cells) == 3:
+            train += [cells[1]] if cells[1] else []
+            test += [cells[2]] if cells[2] else []
+    return train, test

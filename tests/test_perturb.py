@@ -111,3 +111,16 @@ def test_offline_perturbation_needs_a_prepared_source(tmp_path):
         perturb_scene(tmp_path, "loop", "loop_medium", ["test"], progress=False)
     with pytest.raises(ValueError, match="preset"):
         perturb_scene(tmp_path, "loop", "x", ["test"], "extreme", progress=False)
+
+
+def test_perturb_command_line_names_the_new_scene(tmp_path):
+    from robustloc.data.prepare import main
+
+    _write_prepared(tmp_path / "loop" / "train", 2, 0.0)
+    _write_prepared(tmp_path / "loop" / "test", 2, 100.0)
+    status = main(["perturb", "--root", str(tmp_path), "--scene", "loop", "--preset", "medium",
+                   "--sequences", "test", "--workers", "1", "--no-progress"])
+    assert status == 0
+    meta = read_sequence(tmp_path / "loop_medium" / "test").meta
+    assert meta["perturbation"]["choose"] == ["fog", "snow", "rain", "spatter"]
+    assert (tmp_path / "loop_medium" / "train").is_symlink()

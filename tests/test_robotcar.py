@@ -307,3 +307,13 @@ def test_reference_package_with_extra_images(tmp_path):
     [seq_dir] = prepare_reference(pkg, poses, tmp_path / "out", "loop", image_size=32,
                                   drop_trailing_images=True, progress=False)
     np.testing.assert_array_equal(read_sequence(seq_dir).timestamps, image_times()[:4])
+
+
+def test_synthetic_subcommand_delegates_its_arguments(monkeypatch):
+    import robustloc.data.synthetic as synthetic
+
+    seen = []
+    monkeypatch.setattr(synthetic, "prepare_synthetic_cli", lambda argv: seen.append(argv) or 0,
+                        raising=False)
+    assert prepare_main(["synthetic", "--scene", "synth_loop", "--help-me"]) == 0
+    assert seen == [["--scene", "synth_loop", "--help-me"]]
