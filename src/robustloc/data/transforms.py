@@ -18,8 +18,8 @@ Resize, crop, noise and normalisation are kornia's. The colour jitter follows to
 ``ColorJitter`` exactly (per-frame factors, the four adjustments in a random order), with
 torchvision's functional brightness/contrast/saturation and OpenCV's float HSV conversion for the
 hue: kornia's and torchvision's hue shifts cost 58-64 ms per 11-frame 128 x 128 window on one
-core, OpenCV's 11.5 ms, with the same result to 1e-6 (measured with /tmp scripts while writing
-this module; ``benchmarks/bench_data.py`` measures the whole loader).
+core of the 2-core development machine, OpenCV's 11.5 ms, with the same result to 1e-6
+(``benchmarks/bench_data.py`` measures the whole loader).
 """
 
 from __future__ import annotations
