@@ -317,3 +317,27 @@ def test_synthetic_subcommand_delegates_its_arguments(monkeypatch):
                         raising=False)
     assert prepare_main(["synthetic", "--scene", "synth_loop", "--help-me"]) == 0
     assert seen == [["--scene", "synth_loop", "--help-me"]]
+
+
+def test_colour_image_where_a_mosaic_is_expected(raw_root, tmp_path):
+    bad = raw_root / "2014-06-26-08-53-56" / "stereo" / "centre" / f"{image_times()[0]}.png"
+    Image.fromarray(rgb_frame(0)).save(bad)
+    _prepare_expecting(raw_root, tmp_path, r"expected an 8-bit single-channel Bayer mosaic")
+
+
+def test_prepare_with_a_camera_model_stores_scaled_intrinsics(raw_root, tmp_path):
+    models = tmp_path / "models"
+    models.mkdir()
+    (models / "stereo_narrow_left.txt").write_text("40.0 42.0 39.5 31.5\n")
+    rows, cols = np.mgrid[0:RAW_H, 0:RAW_W].astype(np.float64)
+    np.stack([cols.ravel(), rows.ravel()]).tofile(models / "stereo_narrow_left_distortion_lut.bin")
+    [plain] = prepare_robotcar(raw_root, tmp_path / "a", "loop", image_size=32, progress=False)
+    [undist] = prepare_robotcar(raw_root, tmp_path / "b", "loop", image_size=32,
+                                models_dir=models, progress=False)
+    meta = read_sequence(undist).meta
+    assert meta["undistorted"] is True
+    assert meta["camera"] == {"fx": 20.0, "fy": 21.0, "cx": 19.75, "cy": 15.75}
+    # an identity look-up table leaves the image as it was
+    for a, b in zip(read_sequence(plain).image_paths, read_sequence(undist).image_paths,
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(Image.open(a)), np.asarray(Image.open(b)))

@@ -222,10 +222,16 @@ class CameraModel:
 def load_raw_image(path: str | os.PathLike, model: CameraModel | None = None) -> np.ndarray:
     """A raw stereo image: demosaiced and, given a camera model, undistorted. uint8 (H, W, 3)."""
     raw = read_png(path, mode=None)
-    if raw.ndim != 2:
-        raise ValueError(f"{path}: expected a single-channel Bayer mosaic, got shape {raw.shape}")
-    rgb = demosaic(raw.astype(np.uint8) if raw.dtype != np.uint8 else raw)
-    return model.undistort(rgb) if model is not None else rgb
+    if raw.ndim != 2 or raw.dtype != np.uint8:
+        raise ValueError(f"{path}: expected an 8-bit single-channel Bayer mosaic, got "
+                         f"{raw.dtype} {raw.shape}")
+    rgb = demosaic(raw)
+    if model is None:
+        return rgb
+    try:
+        return model.undistort(rgb)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 # ---------------------------------------------------------------- preparation
