@@ -35,6 +35,8 @@ from robustloc.data.synthetic.town import Town
 from robustloc.data.synthetic.traffic import CAR_HEIGHT, CAR_LENGTH, CAR_WIDTH, Traffic
 
 _BUILDING, _CAR, _ROUND = 0.0, 1.0, 2.0
+LABELS = {"building": 0, "car": 1, "round": 2, "ground": 3, "sky": 4}
+"""Per-pixel labels of :meth:`Renderer.render_float` with ``with_labels`` (255: not rendered)."""
 _CLOUD_HEIGHT = 1200.0
 _FAR = 1e7
 # Per-candidate values the shaders read (one packed row per frame, column and candidate).
@@ -174,8 +176,10 @@ class Renderer:
         traffic: Traffic | None = None,
         times: np.ndarray | None = None,
         ground_z: np.ndarray | float = 0.0,
-    ) -> torch.Tensor:
-        """Like :meth:`render`, float32 in [0, 1], (B, H, W, 3)."""
+        with_labels: bool = False,
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """Like :meth:`render`, float32 in [0, 1], (B, H, W, 3); with ``with_labels`` also the
+        uint8 (B, H, W) :data:`LABELS` of what each pixel centre sees."""
         poses = np.asarray(poses, dtype=np.float64)
         if poses.ndim != 3 or poses.shape[1:] != (4, 4):
             raise ValueError(f"poses must have shape (B, 4, 4), got {poses.shape}")
@@ -196,11 +200,23 @@ class Renderer:
 
         grid, window, needed = self._warp(rot, fh, lh)
         cars, car_rgb = self._cars(traffic, times, nb)
-        level = self._render_level(frame, condition, cars, car_rgb, window, needed)
+        level, labels = self._render_level(frame, condition, cars, car_rgb, window, needed)
         img = F.grid_sample(level, grid, mode="bilinear", align_corners=True)
         if self.ss > 1:
             img = F.avg_pool2d(img, self.ss)
-        return img.permute(0, 2, 3, 1).clamp(0.0, 1.0)
+        img = img.permute(0, 2, 3, 1).clamp(0.0, 1.0)
+        if not with_labels:
+            return img
+        centre = self._pixel_centres(grid)
+        lab = F.grid_sample(labels[:, None].float(), centre, mode="nearest", align_corners=True)
+        return img, lab[:, 0].to(torch.uint8)
+
+    def _pixel_centres(self, grid: torch.Tensor) -> torch.Tensor:
+        """The level-image positions (B, H, W, 2) of the real cameras' pixel centres."""
+        if self.ss == 1:
+            return grid
+        nb, hs, ws, _ = grid.shape
+        return grid.view(nb, hs // self.ss, self.ss, ws // self.ss, self.ss, 2).mean((2, 4))
 
     def _cars(self, traffic: Traffic | None, times: np.ndarray | None, nb: int):
         """Per-frame car boxes (B, Nc, 5) = centre (2), heading (2), owner; and colours (Nc, 3)."""
@@ -435,6 +451,8 @@ class Renderer:
         cand = cand.reshape(nb * ww * max(k_layers, 1), len(CAND)) if k_layers else cand
 
         out = torch.zeros((nb * self.level_h * self.level_w, 3), **f32)
+        labels = torch.full((nb * self.level_h * self.level_w,), 255, dtype=torch.uint8,
+                            device=self.device)  # fmt: skip
         sun_dir = torch.tensor(cond.sun_direction, **f32)
         sun = torch.tensor(cond.sun_rgb, **f32) * cond.sun_intensity
         amb = torch.tensor(cond.ambient_rgb, **f32) * cond.ambient_intensity
@@ -450,12 +468,14 @@ class Renderer:
             i = torch.div(rem, ww, rounding_mode="floor")
             return b, i, rem - i * ww
 
-        def finish(b, i, j, colour, dist):
+        def finish(b, i, j, colour, dist, label):
             """Fog (by 3D distance; inf for the sky) and exposure, then write the pixels."""
             if math.isfinite(cond.fog_distance):
                 trans = torch.exp(-dist.clamp(max=dmax) / cond.fog_distance)[:, None]
                 colour = colour * trans + fog * (1 - trans)
-            out[(b * self.level_h + i + r0) * self.level_w + j + c0] = colour * cond.exposure
+            dest = (b * self.level_h + i + r0) * self.level_w + j + c0
+            out[dest] = colour * cond.exposure
+            labels[dest] = label
 
         # ---- solids, by kind
         solid = layer >= 0
@@ -508,7 +528,7 @@ class Renderer:
                                                torch.atan2(ny, nx), self.noise, cond.season)
                 lam = 0.25 + 0.75 * (n3 @ sun_dir).clamp(min=0)
             dist = d_p * torch.sqrt(rho_p**2 + g_p**2) / rho_p
-            finish(b, i, j, albedo * (amb + sun * lam[:, None]), dist)
+            finish(b, i, j, albedo * (amb + sun * lam[:, None]), dist, int(kind_value))
 
         # ---- ground
         open_px = (~solid) & needed
@@ -543,7 +563,8 @@ class Renderer:
                 cond.season,
             )  # fmt: skip
             light = amb + sun * max(float(sun_dir[2]), 0.0)
-            finish(b, i, j, albedo * light, lam_g * torch.sqrt(rho_p**2 + g_p**2))
+            finish(b, i, j, albedo * light, lam_g * torch.sqrt(rho_p**2 + g_p**2),
+                   LABELS["ground"])
 
         # ---- sky (and ground beyond max_distance)
         idx = torch.nonzero((open_px & (g >= 0)).view(-1), as_tuple=True)[0]
@@ -561,8 +582,9 @@ class Renderer:
             colour = colour + glow[:, None] * torch.tensor(cond.sun_rgb, **f32) * (
                 1 - cond.cloud_cover)  # fmt: skip
             colour = self._clouds(colour, fr, dx, dy, dz, cond, sun, amb)
-            finish(b, i, j, colour, torch.full_like(dz, math.inf))
-        return out.view(nb, self.level_h, self.level_w, 3).permute(0, 3, 1, 2)
+            finish(b, i, j, colour, torch.full_like(dz, math.inf), LABELS["sky"])
+        return (out.view(nb, self.level_h, self.level_w, 3).permute(0, 3, 1, 2),
+                labels.view(nb, self.level_h, self.level_w))
 
     def _clouds(self, colour, fr, dx, dy, dz, cond: Condition, sun, amb):
         """Blend a cloud layer at ``_CLOUD_HEIGHT`` (a function of world position, moved by the

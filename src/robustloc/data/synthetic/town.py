@@ -169,7 +169,7 @@ def build_town(
         s = rng.uniform(0.0, 6.0)
         end = length - 4.0
         while s < end:
-            if rng.random() < 0.17:
+            if rng.random() < 0.12:
                 gap = rng.uniform(7.0, 20.0)
                 if gap > 11.0 and rng.random() < 0.6:
                     stub = _side_street(road, s + gap / 2, side)
@@ -184,18 +184,24 @@ def build_town(
             depth = rng.uniform(8.0, 18.0)
             floors = int(rng.integers(2, 8))
             placed = False
-            for _ in range(4):
-                box = _box_along(road, s + blen / 2, side, blen, setback, depth)
-                ok = _clear(box, building_keep + stub_keep(), box=True)
-                ok = ok and not _boxes_overlap(box, np.array(corners).reshape(-1, 4, 2), 0.2)
-                if ok:
+            start = s
+            for _ in range(5):
+                box = _box_along(road, start + blen / 2, side, blen, setback, depth)
+                if not _clear(box, building_keep + stub_keep(), box=True):
+                    # Too close to a path (inner side of a bend): shorter and farther back.
+                    blen *= 0.8
+                    setback += 1.5
+                elif _boxes_overlap(box, np.array(corners).reshape(-1, 4, 2), 0.2):
+                    # Converging with the previous building (inside a bend): shallower, later.
+                    depth = max(depth * 0.7, 6.0)
+                    start += 1.5
+                else:
                     corners.append(box)
                     heights.append(floors)
                     placed = True
                     break
-                blen *= 0.7
-                setback += 2.0
-            s += (blen if placed else 6.0) + rng.uniform(0.0, 1.5)
+            s = start
+            s += (blen if placed else 3.0) + rng.uniform(0.0, 1.5)
     corners_a = np.array(corners, dtype=np.float64).reshape(-1, 4, 2)
     front = np.linalg.norm(corners_a[:, 1] - corners_a[:, 0], axis=1)
     style = materials.draw_building_styles(rng, np.array(heights, dtype=np.float64), front)

@@ -1,0 +1,5 @@
+_target_: robustloc.data.datamodule.PoseDataModule
+root: ${data_root}
+scene: synth_loop_hard
+train_sequences: [train_a, train_b]
+test_sequences: [test_relit, test_fog]

@@ -1,0 +1,5 @@
+_target_: robustloc.data.datamodule.PoseDataModule
+root: ${data_root}
+scene: synth_robotcar
+train_sequences: ["2014-06-26-08-53-56", "2014-06-26-09-24-58"]
+test_sequences: ["2014-06-23-15-36-04", "2014-06-23-15-41-25"]
