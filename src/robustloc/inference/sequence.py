@@ -92,7 +92,7 @@ def _check_windows(windows: np.ndarray) -> np.ndarray:
             f"windows: must be sorted by centre (first and last frames non-decreasing); "
             f"window {bad} {windows[bad].tolist()} comes after {windows[bad - 1].tolist()}"
         )
-    return windows.astype(np.int64)
+    return np.asarray(windows, dtype=np.int64)
 
 
 def iter_window_outputs(
