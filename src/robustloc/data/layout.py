@@ -96,7 +96,8 @@ def read_sequence(seq_dir: str | os.PathLike, check_images: bool = True) -> Prep
         images = seq_dir / IMAGES_DIR
         if not images.is_dir():
             raise FileNotFoundError(f"{images}: images folder not found")
-        n_png = sum(1 for _ in images.glob("*.png"))
+        # Hidden temporary files of an interrupted writer are not images of the sequence.
+        n_png = sum(1 for _ in images.glob("[0-9]*.png"))
         if n_png != len(seq):
             raise ValueError(
                 f"{images}: holds {n_png} PNG images but {seq_dir / POSES_FILE} has "
