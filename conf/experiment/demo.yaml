@@ -7,6 +7,9 @@ defaults:
   - override /trainer: cpu
   - override /progress_bar: tqdm
 
+# The demo renders synth_loop at its own image size, apart from full-size scenes in data/.
+data_root: data/demo
+
 model:
   backbone: resnet18
   weights: none

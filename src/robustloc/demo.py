@@ -1,8 +1,9 @@
 """The demo: ``python -m robustloc.demo`` (``make demo``).
 
-Generates the synthetic ``synth_loop`` scene (cached under ``$DATA_ROOT``, default ``data/``),
-trains a small RobustLoc on the CPU with ``experiment=demo`` (a few minutes), tests the best
-checkpoint, and prints the test errors of each test traversal beside the mean-pose baseline.
+Generates the synthetic ``synth_loop`` scene at the demo's image size (cached in ``data/demo``,
+apart from full-size scenes in ``data/``), trains a small RobustLoc on the CPU with
+``experiment=demo`` (a few minutes), tests the best checkpoint, and prints the test errors of
+each test traversal beside the mean-pose baseline.
 The run folder (checkpoints, ``results.json``, TUM trajectories and ``trajectories.png``) is
 ``outputs/demo/<date>_<time>``. Extra arguments are Hydra overrides, e.g.
 ``python -m robustloc.demo trainer.max_epochs=2``.
@@ -12,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from datetime import datetime
 from pathlib import Path
@@ -49,9 +49,9 @@ def format_table(model: dict[str, dict[str, float]], baseline: dict[str, dict[st
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m robustloc.demo", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data-root", default=os.environ.get("DATA_ROOT", "data"),
-                        help="where the synthetic scene is generated/cached (default: "
-                             "$DATA_ROOT or data)")
+    parser.add_argument("--data-root", default=None,
+                        help="where the synthetic scene is generated / cached (default: the "
+                             "demo experiment's data_root, data/demo)")
     parser.add_argument("--output", default="outputs/demo",
                         help="parent folder of the run folder (default: outputs/demo)")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. trainer.max_epochs=2")
@@ -59,13 +59,16 @@ def main(argv: list[str] | None = None) -> dict:
 
     start = time.perf_counter()
     run_dir = Path(args.output) / datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
-    overrides = ["experiment=demo", f"data_root={args.data_root}", *args.overrides]
+    overrides = ["experiment=demo", *args.overrides]
+    if args.data_root:
+        overrides.append(f"data_root={args.data_root}")
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         cfg = compose("config", overrides=[*overrides, f"run_dir={run_dir}"])
     data = cfg.data
-    print(f"robustloc demo: scene {data.scene} in {data.root} (generated once, then cached)",
-          flush=True)
-    generate_scene(data.root, data.scene, progress=True)
+    print(f"robustloc demo: scene {data.scene} at {data.image_size} px in {data.root} "
+          "(rendered once, then cached)", flush=True)
+    # Rendered at the training size, so that loading needs no resizing.
+    generate_scene(data.root, data.scene, image_size=data.image_size, progress=True)
     scene_s = time.perf_counter() - start
 
     print(f"robustloc demo: training ({' '.join(overrides)}) into {run_dir}", flush=True)
