@@ -3,8 +3,8 @@
 Each sequence folder gets ``images/<timestamp>.png``, ``poses.txt`` (the exact poses the images
 were rendered from) and, last, ``meta.json``. A finished sequence whose settings match is not
 rendered again; one with other settings is an error unless ``overwrite``. An unfinished one
-(no ``meta.json``) resumes where it stopped when its settings match (they are kept in
-``.synthetic-partial.json`` meanwhile) and starts over otherwise.
+(no ``meta.json``) resumes where it stopped when its settings match the ones recorded in
+``.synthetic-spec.json`` when it was started, and starts over otherwise.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from robustloc.data.synthetic.scenes import ScenePlan, SequencePlan, plan_scene
 
 GENERATOR_VERSION = 1
 """Bumped whenever the rendering of a given spec changes (invalidates cached sequences)."""
-PARTIAL_FILE = ".synthetic-partial.json"
+SPEC_FILE = ".synthetic-spec.json"
 POSE_FRAME = (
     "camera-to-world, vehicle frame: column 0 of R = viewing direction (forward), column 1 = "
     "left, column 2 = up; pixel u = cx - fx*y/x, v = cy - fy*z/x for a point (x, y, z) in that "
@@ -166,16 +166,19 @@ def _prepare_folder(seq_dir: Path, spec: dict, overwrite: bool) -> bool:
                 "a synthetic one, or use another root"
             )
         shutil.rmtree(seq_dir)
-    partial = seq_dir / PARTIAL_FILE
+    spec_file = seq_dir / SPEC_FILE
     images = seq_dir / IMAGES_DIR
-    stale = not partial.is_file() or json.loads(partial.read_text()).get("spec_hash") != digest
+    try:
+        stale = json.loads(spec_file.read_text()).get("spec_hash") != digest
+    except (OSError, json.JSONDecodeError):
+        stale = True
     if stale and images.exists():
         shutil.rmtree(images)
     images.mkdir(parents=True, exist_ok=True)
     for leftover in images.glob(".*.tmp*"):
         leftover.unlink()
     if stale:
-        atomic_write(partial, json.dumps({"spec_hash": digest, "spec": spec}, indent=2))
+        atomic_write(spec_file, json.dumps({"spec_hash": digest, "spec": spec}, indent=2))
     return True
 
 
@@ -279,5 +282,4 @@ def generate_scene(
                               seq.drive.poses[:, 2, 3] - seq.drive.ground_z))},  # fmt: skip
         }
         write_sequence_meta(seq_dir, meta)
-        (seq_dir / PARTIAL_FILE).unlink(missing_ok=True)
     return scene_dir

@@ -130,7 +130,7 @@ def _loop_plan(seed: int, names: list[str], scene: str) -> ScenePlan:
     # share one town and their common sequences are identical.
     paths = [d.poses[::3, :2, 3] for d in drives.values()]
     town = build_town(road, seed, [KeepOut(np.concatenate(paths), 6.5)])
-    car_keep = [KeepOut(np.concatenate(paths), 1.4)]
+    car_keep = [KeepOut(np.concatenate([d.poses[:, :2, 3] for d in drives.values()]), 1.4)]
     plans = []
     for name in names:
         hour, cloud, fog, season = _LOOP_DAYS[name]
