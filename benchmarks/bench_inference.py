@@ -17,9 +17,13 @@
    feature cache held.
 
 Timings are medians over ``--repeats`` passes, the compared paths alternating so that load from
-other processes falls on all alike. Scene: ``robustloc.data.synthetic.generate_scene``'s
-``synth_loop`` (its first ``--frames`` test frames) when that exists, otherwise a prepared
-sequence of smooth random images (``--scene random``); the header says which.
+other processes falls on all alike; with one torch thread and the loaders in-process, the CPU
+time of this process (``time.process_time``) is what a dedicated core would take, so the ratios
+are computed from it (wall-time ratios are printed beside them).
+
+Scene: ``robustloc.data.synthetic.generate_scene``'s ``synth_loop`` (its first ``--frames`` test
+frames) when that exists, otherwise a prepared sequence of smooth random images
+(``--scene random``); the header says which.
 
     python benchmarks/bench_inference.py                  # 128 px, resnet34, 1 thread
     python benchmarks/bench_inference.py --quick          # 64 px, N = 3 9, small memory runs
@@ -144,6 +148,7 @@ def synthetic_sequence(root: Path, frames: int, size: int) -> tuple[PreparedSequ
 
 
 def load_scene(args, tmp: Path) -> tuple[str, PreparedSequence, PoseStats]:
+    why = "--scene random"
     if args.scene in ("auto", "synth_loop"):
         try:
             seq, stats = synthetic_sequence(tmp, args.frames, args.size)
@@ -151,9 +156,9 @@ def load_scene(args, tmp: Path) -> tuple[str, PreparedSequence, PoseStats]:
         except ImportError:
             if args.scene == "synth_loop":
                 raise
+            why = "robustloc.data.synthetic.generate_scene not available"
     seq, stats = random_sequence(tmp, args.frames, args.size)
-    return "random smooth images (robustloc.data.synthetic.generate_scene not available)", \
-        seq, stats
+    return f"random smooth images ({why})", seq, stats
 
 
 # ------------------------------------------------------------------------------ evaluation
@@ -186,9 +191,12 @@ def run_sequence(model, dataset) -> torch.Tensor:
 
 def bench_evaluation(args, seq: PreparedSequence, stats: PoseStats) -> None:
     print(f"\n1. test-set evaluation: {len(seq)} windows, skip {args.skip}, {args.size} px, "
-          f"{args.backbone}, loader batch {args.batch}, windows/s (median of {args.repeats})")
-    print(f"{'N':>3} {'window':>8} {'shared':>8} {'sequence':>9} {'sequence*':>10} "
-          f"{'x shared':>9} {'x seq':>6} {'x seq*':>7}  max|dout|  t_median (m) per path")
+          f"{args.backbone}, loader batch {args.batch}; windows per CPU-second of this process "
+          f"(median of {args.repeats}), speed-ups over window by window in CPU time and in wall "
+          "time, largest output difference, centre-frame median translation error of each path")
+    names = ("window", "shared", "sequence", "sequence*")
+    print(f"{'N':>3} " + " ".join(f"{k:>9}" for k in names) + "   x CPU: shared seq seq*"
+          "   x wall: shared seq seq*  max|dout|  t_median (m)")
     for n in args.sizes:
         torch.manual_seed(0)
         model = RobustLoc(args.backbone).eval()
@@ -200,22 +208,23 @@ def bench_evaluation(args, seq: PreparedSequence, stats: PoseStats) -> None:
                  "shared": lambda m=model, dl=loader: run_shared(m, dl),
                  "sequence": lambda m=model, ds=dataset: run_sequence(m, ds),
                  "sequence*": lambda m=issue, ds=dataset: run_sequence(m, ds)}
-        times: dict[str, list[float]] = {k: [] for k in paths}
+        cpu: dict[str, list[float]] = {k: [] for k in paths}
+        wall: dict[str, list[float]] = {k: [] for k in paths}
         outputs: dict[str, torch.Tensor] = {}
         for _ in range(args.repeats):
             for name, fn in paths.items():
-                start = time.perf_counter()
+                start, start_cpu = time.perf_counter(), time.process_time()
                 outputs[name] = fn()
-                times[name].append(time.perf_counter() - start)
-        rate = {k: len(dataset) / statistics.median(v) for k, v in times.items()}
+                cpu[name].append(time.process_time() - start_cpu)
+                wall[name].append(time.perf_counter() - start)
+        rate = {k: len(dataset) / statistics.median(v) for k, v in cpu.items()}
+        wall_rate = {k: len(dataset) / statistics.median(v) for k, v in wall.items()}
         diff = max(float((outputs[k] - outputs["window"]).abs().max()) for k in outputs)
-        errors = {k: centre_errors(v, dataset, model, stats)["t_median"]
-                  for k, v in outputs.items()}
-        print(f"{n:>3} {rate['window']:>8.2f} {rate['shared']:>8.2f} {rate['sequence']:>9.2f} "
-              f"{rate['sequence*']:>10.2f} {rate['shared'] / rate['window']:>9.2f} "
-              f"{rate['sequence'] / rate['window']:>6.2f} "
-              f"{rate['sequence*'] / rate['window']:>7.2f}  {diff:.1e}  "
-              + " ".join(f"{errors[k]:.6f}" for k in paths))
+        errors = [centre_errors(v, dataset, model, stats)["t_median"] for v in outputs.values()]
+        print(f"{n:>3} " + " ".join(f"{rate[k]:>9.2f}" for k in names) + "          "
+              + " ".join(f"{rate[k] / rate['window']:.2f}" for k in names[1:]) + "          "
+              + " ".join(f"{wall_rate[k] / wall_rate['window']:.2f}" for k in names[1:])
+              + f"   {diff:.1e}  " + " ".join(f"{e:.6f}" for e in errors))
 
 
 # ------------------------------------------------------------------------------- streaming
@@ -223,36 +232,39 @@ def bench_evaluation(args, seq: PreparedSequence, stats: PoseStats) -> None:
 
 def bench_streaming(args, stats: PoseStats) -> None:
     print(f"\n2. streaming latency per new frame, causal windows, skip {args.skip}, "
-          f"{args.size} px: median over {args.stream_frames} frames (after 3 of warm-up) of the "
-          "latency and of the per-frame ratio to the baseline, timed back to back")
+          f"{args.size} px: medians over {args.stream_frames} frames (after 3 of warm-up) of the "
+          "CPU time per frame and of the per-frame ratio to the baseline (wall-time ratio in "
+          "brackets), timed back to back")
     torch.manual_seed(0)
     baseline = BackboneLinear(args.backbone, 6).eval()
     frame = torch.randn(3, args.size, args.size)
-    print(f"{'N':>3} {'baseline ms':>12} {'stream ms':>10} {'stream* ms':>11} {'x':>6} {'x*':>6}")
+    print(f"{'N':>3} {'baseline ms':>12} {'stream ms':>10} {'stream* ms':>11} {'x':>12} "
+          f"{'x*':>12}")
     for n in args.sizes:
         model = RobustLoc(args.backbone).eval()
         localizers = {"stream": StreamingLocalizer(model, stats, n, args.skip),
                       "stream*": StreamingLocalizer(IssueSplit(model).eval(), stats, n,
                                                     args.skip)}
-        rows: dict[str, list[float]] = {"base": [], "stream": [], "stream*": []}
+        steps = {"base": lambda: baseline(frame[None]),
+                 **{k: (lambda loc=loc: loc.push(frame)) for k, loc in localizers.items()}}
+        cpu: dict[str, list[float]] = {k: [] for k in steps}
+        wall: dict[str, list[float]] = {k: [] for k in steps}
         for i in range(3 + args.stream_frames):
-            sample = {}
-            with torch.no_grad():
-                start = time.perf_counter()
-                baseline(frame[None])
-                sample["base"] = time.perf_counter() - start
-            for name, loc in localizers.items():
-                start = time.perf_counter()
-                loc.push(frame)
-                sample[name] = time.perf_counter() - start
-            if i >= 3:
-                for k, v in sample.items():
-                    rows[k].append(v)
-        ms = {k: 1000 * statistics.median(v) for k, v in rows.items()}
-        ratio = {k: statistics.median(a / b for a, b in zip(rows[k], rows["base"], strict=True))
-                 for k in localizers}
+            for name, step in steps.items():
+                start, start_cpu = time.perf_counter(), time.process_time()
+                with torch.no_grad():
+                    step()
+                if i >= 3:
+                    cpu[name].append(time.process_time() - start_cpu)
+                    wall[name].append(time.perf_counter() - start)
+
+        def ratio(k: str, t: dict) -> float:
+            return statistics.median(a / b for a, b in zip(t[k], t["base"], strict=True))
+
+        ms = {k: 1000 * statistics.median(v) for k, v in cpu.items()}
+        cells = [f"{ratio(k, cpu):.2f} ({ratio(k, wall):.2f})" for k in localizers]
         print(f"{n:>3} {ms['base']:>12.1f} {ms['stream']:>10.1f} {ms['stream*']:>11.1f} "
-              f"{ratio['stream']:>6.2f} {ratio['stream*']:>6.2f}")
+              + " ".join(f"{c:>12}" for c in cells))
 
 
 def _vm(key: str) -> int:
