@@ -224,6 +224,22 @@ def test_shared_trunk_cache_is_bounded_over_a_window_loader():
     assert shared.trunk_frames == model.seen == 2 * length
 
 
+def test_shared_trunk_is_plain_forward_in_training_mode_or_without_the_split():
+    class Plain(nn.Module):
+        def forward(self, images):
+            return {"L": images.mean(dim=(2, 3, 4))[..., None]}
+
+    images = numbered(np.arange(6)).unflatten(0, (2, 3))
+    sequence, frames = torch.zeros(2, dtype=torch.int64), torch.tensor([[0, 1, 2], [1, 2, 3]])
+    shared = SharedTrunk()
+    torch.testing.assert_close(shared(Plain().eval(), images, sequence, frames),
+                               Plain()(images))
+    stub = FrameNumbers().train()
+    for _ in range(2):
+        shared(stub, images, sequence, frames)
+    assert stub.seen == 12 and shared.trunk_frames == 0
+
+
 def test_windows_out_of_order_or_missing_frames_are_clear_errors():
     model = FrameNumbers()
     windows = np.stack([window_indices(c, 6, 3, 1) for c in (3, 2)])

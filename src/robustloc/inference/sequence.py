@@ -37,6 +37,7 @@ from robustloc.inference.cache import FeatureCache
 __all__ = [
     "SharedTrunk",
     "decode_poses",
+    "has_split",
     "iter_window_outputs",
     "model_device",
     "predict_sequences",
@@ -49,8 +50,13 @@ def model_device(model: nn.Module) -> torch.device:
     return next(iter(model.parameters()), torch.empty(0)).device
 
 
+def has_split(model: nn.Module) -> bool:
+    """Whether ``model`` has the ``trunk``/``head`` split that shared-trunk evaluation needs."""
+    return callable(getattr(model, "trunk", None)) and callable(getattr(model, "head", None))
+
+
 def _require_split(model: nn.Module) -> None:
-    if not (callable(getattr(model, "trunk", None)) and callable(getattr(model, "head", None))):
+    if not has_split(model):
         raise TypeError(
             f"{type(model).__name__} has no trunk/head split; shared-trunk evaluation needs "
             "trunk(frames (M, 3, H, W)) and head(features (B, N, ...))"
@@ -236,7 +242,8 @@ class SharedTrunk:
     in another order are still right, just slower. The cache is emptied when the weights change
     (an optimiser step, a loaded state dict, a move to another device) and by :meth:`reset`,
     which a module should call at the start of every evaluation epoch. ``trunk_frames`` counts
-    the frames that went through the trunk. In training mode it is just ``model(images)``.
+    the frames that went through the trunk. In training mode, or for a network without the
+    trunk/head split (a baseline), it is just ``model(images)``.
     """
 
     def __init__(self) -> None:
@@ -255,9 +262,8 @@ class SharedTrunk:
         sequence: torch.Tensor,
         frames: torch.Tensor,
     ) -> dict[str, torch.Tensor]:
-        if model.training:
+        if model.training or not has_split(model):
             return model(images)
-        _require_split(model)
         b, n = images.shape[:2]
         if sequence.shape != (b,) or frames.shape != (b, n):
             raise ValueError(f"shared trunk: sequence (B,) and frames (B, N) expected for images "
