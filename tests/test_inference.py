@@ -373,6 +373,23 @@ def test_checkpoint_loads_with_the_hydra_run_config_beside_it(tmp_path):
     np.testing.assert_array_equal(loaded.stats.mean, STATS.mean)
 
 
+def test_checkpoint_written_by_the_trainer_loads(scene, tmp_path):
+    import lightning.pytorch as pl
+
+    module = RobustLocModule(net())
+    trainer = pl.Trainer(accelerator="cpu", max_steps=1, limit_val_batches=0, logger=False,
+                         enable_checkpointing=False, enable_progress_bar=False,
+                         enable_model_summary=False)
+    trainer.fit(module, datamodule=scene)
+    trainer.save_checkpoint(tmp_path / "fit.ckpt")
+    (tmp_path / "model.yaml").write_text("backbone: resnet18\n")
+    loaded = load_checkpoint(tmp_path / "fit.ckpt", tmp_path / "model.yaml")
+    for (name, a), b in zip(module.model.state_dict().items(), loaded.model.state_dict().values(),
+                            strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
+    np.testing.assert_array_equal(loaded.stats.mean, scene.stats.mean)
+
+
 def test_checkpoint_loads_with_a_lightning_cli_config(tmp_path):
     config = {"model": {"model": {"class_path": "robustloc.models.RobustLoc",
                                   "init_args": {"backbone": "resnet18", "graph": "grid"}}},

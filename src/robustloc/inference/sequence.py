@@ -225,9 +225,10 @@ def predict_sequences(
 def _weights_signature(model: nn.Module) -> tuple:
     # In-place updates (optimiser steps, load_state_dict) bump a tensor's version counter, and
     # model.to() replaces the storage: either way features computed before are stale.
+    # Inference-mode tensors have no version counter, and cannot be updated in place outside it.
     tensors = [*model.parameters(), *model.buffers()]
     return (id(model), tuple(t.data_ptr() for t in tensors[:1]),
-            sum(t._version for t in tensors))
+            sum(0 if t.is_inference() else t._version for t in tensors))
 
 
 class SharedTrunk:
