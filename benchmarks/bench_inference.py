@@ -294,18 +294,23 @@ def memory_worker(spec: dict) -> dict:
     cache = FeatureCache()
     centre = torch.empty(length, 6)
     start = time.perf_counter()
+    marks = {int(length * f) - 1: f for f in (0.1, 0.5, 1.0)}
+    samples = {}
     for ids, outputs in iter_window_outputs(model, frames(), windows, batch, cache):
         centre[ids] = outputs["L"][:, n // 2]
+        for mark in [m for m in marks if ids[0] <= m <= ids[-1]]:
+            samples[marks[mark]] = (_vm("VmHWM") - before) / 2**20
     return {"frames": length, "seconds": time.perf_counter() - start,
             "peak_above_start_mb": (_vm("VmHWM") - before) / 2**20,
-            "cache_peak_frames": cache.peak, "span": (n - 1) * skip + 1}
+            "peak_at": samples, "cache_peak_frames": cache.peak, "span": (n - 1) * skip + 1}
 
 
 def bench_memory(args) -> None:
     print(f"\n3. long-sequence evaluation memory: {args.memory_backbone}, {args.memory_size} px, "
           f"N = 5, skip {args.skip}, frame batch 32, random frames in memory; peak RSS above the "
           "resident size at the start, fresh process each")
-    print(f"{'frames':>7} {'peak MB':>8} {'cache peak (frames)':>20} {'span':>5} {'seconds':>8}")
+    print(f"{'frames':>7} {'peak MB':>8} {'after 10% / 50% of the frames':>30} "
+          f"{'cache peak (frames)':>20} {'span':>5} {'seconds':>8}")
     for frames in args.memory_frames:
         spec = {"frames": frames, "n": 5, "skip": args.skip, "batch": 32,
                 "size": args.memory_size, "backbone": args.memory_backbone,
@@ -313,7 +318,9 @@ def bench_memory(args) -> None:
         out = subprocess.run([sys.executable, __file__, "--memory-worker", json.dumps(spec)],
                              check=True, capture_output=True, text=True).stdout
         r = json.loads(out.strip().splitlines()[-1])
-        print(f"{r['frames']:>7} {r['peak_above_start_mb']:>8.1f} {r['cache_peak_frames']:>20} "
+        at = r["peak_at"]
+        print(f"{r['frames']:>7} {r['peak_above_start_mb']:>8.1f} "
+              f"{at['0.1']:>19.1f} / {at['0.5']:>8.1f} {r['cache_peak_frames']:>20} "
               f"{r['span']:>5} {r['seconds']:>8.1f}")
 
 
