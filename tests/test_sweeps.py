@@ -84,14 +84,16 @@ def test_paper_scale_is_the_papers_implementation_settings():
     assert (cfg.trainer.max_epochs, cfg.trainer.accelerator) == (300, "gpu")
     assert cfg.hydra.runtime.choices["data"] == "robotcar_loop_cross_day"
     frames = {int(n) for n in sweep_params("paper", "frames")["data.n_frames"]}
-    assert frames | {tables.PAPER_FRAMES} == set(tables.FRAME_COUNTS) == {3, 5, 7, 9, 11}
+    assert frames | {tables.TABLE_FRAMES["paper"]} == set(tables.FRAME_COUNTS) == {3, 5, 7, 9, 11}
 
 
 def test_smoke_scale_is_small_and_every_launcher_composes():
     cfg = compose_sweep("smoke", "robotcar")
     assert cfg.trainer.accelerator == "cpu" and cfg.model.backbone == "resnet18"
     assert cfg.trainer.max_epochs == 1 and cfg.trainer.limit_train_batches <= 20
-    assert cfg.data.n_frames == tables.PAPER_FRAMES
+    assert cfg.data.n_frames == tables.TABLE_FRAMES["smoke"] == 3
+    frames = {int(n) for n in sweep_params("smoke", "frames")["data.n_frames"]}
+    assert frames | {3} == set(tables.FRAME_COUNTS)
     for launcher in ("basic", "joblib", "submitit_slurm", "slurm_gpu"):
         cfg = compose_sweep("smoke", "graph", [f"hydra/launcher={launcher}"])
         assert cfg.hydra.runtime.choices["hydra/launcher"] == launcher
@@ -120,7 +122,7 @@ def test_pending_cells_skip_finished_runs_and_retry_failed_ones(tmp_path):
     assert reproduce.pending_cells("rotation", "smoke", results) == [
         {"rotation": "lie"}, {"rotation": "matrix"}]
     assert reproduce.pending_cells("frames", "smoke", results) == [
-        {"data.n_frames": n} for n in ("3", "5", "7", "11")]
+        {"data.n_frames": n} for n in ("5", "7", "9", "11")]
 
 
 def test_launch_groups_cover_exactly_the_pending_cells():
@@ -195,22 +197,22 @@ def run_sweep(tmp_path: Path, sweep: str, cell: dict[str, str]) -> subprocess.Co
 
 
 def test_a_frames_cell_runs_as_a_hydra_multirun_and_fills_its_table_cell(tmp_path):
-    proc = run_sweep(tmp_path, "frames", {"data.n_frames": "3"})
+    proc = run_sweep(tmp_path, "frames", {"data.n_frames": "5"})
     assert proc.returncode == 0, proc.stderr[-3000:]
     sweeps = tmp_path / "sweeps" / "smoke"
     run_dirs = [p.parent for p in (sweeps / "frames").rglob("results.json")]
     assert [d.relative_to(sweeps).as_posix() for d in run_dirs] == [
-        "frames/" + ",".join(sorted(["data.n_frames=3", *TINY]))]
+        "frames/" + ",".join(sorted(["data.n_frames=5", *TINY]))]
     results = SweepResults(sweeps, "smoke")
-    value = results.value(TABLES["frames"].sections[0].rows[1].ours[0])
+    value = results.value(TABLES["frames"].sections[0].rows[1].ours[1])
     assert isinstance(value, str) and float(value) >= 0.0
     assert reproduce.pending_cells("frames", "smoke", results) == [
-        {"data.n_frames": n} for n in ("5", "7", "11")]
+        {"data.n_frames": n} for n in ("7", "9", "11")]
     out = tmp_path / "tables"
     assert tables.main(["--sweeps", str(sweeps), "--out", str(out), "--scale", "smoke"]) == 0
     row = next(line for line in (out / "frames.md").read_text().splitlines()
                if line.startswith("| Mean Error (m), this code [smoke] |"))
-    assert row.split(" | ")[1] == value and "n/a [" in row
+    assert row.split(" | ")[2] == value and "n/a [" in row
 
 
 ONE_CELL_OF_EACH_TABLE = {
@@ -219,7 +221,7 @@ ONE_CELL_OF_EACH_TABLE = {
     "perturbed": ("perturbed", {"data": "synth_robotcar_medium"}),
     "ablation": ("ablation", {"ablation": "base"}),
     "graph_rotation": ("graph", {"graph": "grid"}),
-    "frames": ("frames", {"data.n_frames": "5"}),
+    "frames": ("frames", {"data.n_frames": "7"}),
 }
 
 

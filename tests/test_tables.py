@@ -133,7 +133,7 @@ FRAMES_MD = """\
 | Mean Error (m), this code [smoke] | 3.14 | 2.72 | n/a [2] | 1.00 | n/a [3] |
 
 - Synthetic smoke-scale numbers, not a reproduction: the 'this code' numbers come from tiny models trained for a few steps on synthetic stand-in scenes. They show that the sweep machinery runs end to end and are not comparable with the paper's numbers.
-- 9 frames is the setting of every other table (4.68 m, as in Table 1): here it is the Loop (cross-day) run of Table 1.
+- The column of the frame count that every other table uses (9 in the paper, where it reads 4.68 m as in Table 1; 3 at smoke scale) is Table 1's Loop (cross-day) run.
 - Speed of this code: iterations (one window, batch 1) per second of benchmarks/bench_network.py on cpu, 2 threads (python benchmarks/bench_network.py --json x).
 - Synthetic stand-ins (paper scene → data config): Loop (cross-day) → synth_robotcar.
 - [1] benchmark has no speed for 11 frames (frames/benchmark.json)
@@ -144,9 +144,10 @@ FRAMES_MD = """\
 
 def test_frames_markdown_at_smoke_scale_says_it_is_not_a_reproduction(tmp_path):
     sweeps = tmp_path / "sweeps"
-    for n, t in ((3, 3.14159), (5, 2.718)):
+    for n, t in ((5, 2.718), (9, 1.0)):
         write_run(sweeps, "frames", {"data.n_frames": str(n)}, test=errors(t, 1.0))
-    write_run(sweeps, "robotcar", {"data": "synth_robotcar"}, test=errors(1.0, 1.0))
+    # At smoke scale the 3-frame column is Table 1's run (every other table uses 3 frames there).
+    write_run(sweeps, "robotcar", {"data": "synth_robotcar"}, test=errors(3.14159, 1.0))
     write_run(sweeps, "frames", {"data.n_frames": "7"}, status="failed",
               error="ValueError: n_frames=7 needs 7 frames\nmore detail")
     bench = {"status": "ok", "error": None, "device": "cpu, 2 threads",

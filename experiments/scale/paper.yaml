@@ -18,8 +18,8 @@ model:
   t2: 2.0
 
 data:
-  # The paper's Loop (cross-day) result (4.68 m) is the 9-frame column of its frames table; the
-  # frames table sweeps 3..11 (the paper's maximum).
+  # The paper's Loop (cross-day) result (4.68 m) is the 9-frame column of its frames table
+  # (robustloc.tables.TABLE_FRAMES); the frames table sweeps 3..11 (the paper's maximum).
   n_frames: 9
   image_size: 128
   batch_size: 64

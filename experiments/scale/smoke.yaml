@@ -19,8 +19,8 @@ model:
   decoder_hidden: 32
 
 data:
-  # The paper's frame count (see robustloc.tables.PAPER_FRAMES); the frames table sweeps it.
-  n_frames: 9
+  # A third of the paper's 9 (robustloc.tables.TABLE_FRAMES); the frames table sweeps 5..11.
+  n_frames: 3
   # 48 px is the smallest shorter side whose stage-4 map is 2 x 2 (32 px gives 1 x 1, where the
   # grid and self-cross graphs of Table 5 would degenerate).
   image_size: 48
@@ -31,9 +31,10 @@ data:
 
 trainer:
   max_epochs: 1
-  limit_train_batches: 10
-  limit_val_batches: 2
-  limit_test_batches: 6
+  limit_train_batches: 8
+  # Every validation and test window is scored (the smoke scenes are 160 frames a traversal).
+  limit_val_batches: null
+  limit_test_batches: null
   num_sanity_val_steps: 0
   log_every_n_steps: 4
 

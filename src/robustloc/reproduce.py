@@ -2,7 +2,8 @@
 
 ``make reproduce-tables`` calls it (through ``scripts/reproduce_tables.sh``).
 
-1. Data. ``smoke``: render the synthetic scenes (cached) and the perturbed copies of
+1. Data. ``smoke``: render the synthetic scenes (cached; the first ``SMOKE_MAX_FRAMES`` frames of
+   each traversal at ``SMOKE_RENDER_SIZE`` px) and the perturbed copies of
    ``synth_robotcar``'s test traversals; ``paper``: check that ``$DATA_ROOT`` holds every scene the
    sweeps read and name the ``robustloc-prepare`` command for each one that is missing.
 2. Sweeps. For each sweep config ``experiments/sweep/<scale>/<name>.yaml``, the cells that the
@@ -26,6 +27,7 @@ import itertools
 import json
 import os
 import shlex
+import shutil
 import statistics
 import subprocess
 import sys
@@ -53,6 +55,9 @@ SMOKE_PERTURBED = {
 }
 #: Shorter side of the rendered smoke scenes: the size experiments/scale/smoke.yaml feeds the net.
 SMOKE_RENDER_SIZE = 48
+#: Frames rendered per smoke traversal (its first ~50 m): small enough that every validation and
+#: test window is scored in seconds.
+SMOKE_MAX_FRAMES = 160
 
 
 def choose_scale(arg: str | None, env: Mapping[str, str]) -> tuple[Scale, str]:
@@ -105,14 +110,22 @@ def missing_sequences(root: Path, names: Sequence[str]) -> list[tuple[str, Path]
 
 def prepare_smoke_data(root: Path) -> None:
     """Render the synthetic scenes (cached) and perturb ``synth_robotcar``'s test traversals."""
+    from robustloc.data.layout import META_FILE
     from robustloc.data.perturb import perturb_scene
     from robustloc.data.synthetic import generate_scene
 
     for scene in SMOKE_SCENES:
         print(f"[data] {scene} -> {root / scene}", flush=True)
-        generate_scene(root, scene, image_size=SMOKE_RENDER_SIZE)
+        # The smoke root is ours alone: a scene rendered by another generator version or with
+        # other settings is rendered again (a matching one stays cached).
+        generate_scene(root, scene, image_size=SMOKE_RENDER_SIZE, max_frames=SMOKE_MAX_FRAMES,
+                       overwrite=True)
     for scene, (source, preset) in SMOKE_PERTURBED.items():
         test = [str(s) for s in data_config(scene)["test_sequences"]]
+        for seq in test:
+            copy, original = root / scene / seq / META_FILE, root / source / seq / META_FILE
+            if copy.is_file() and original.stat().st_mtime > copy.stat().st_mtime:
+                shutil.rmtree(copy.parent)  # its source was rendered again since
         print(f"[data] {scene}: {preset} perturbation of {source} {', '.join(test)}", flush=True)
         perturb_scene(root, source, scene, test, preset=preset, workers=1)
 

@@ -76,14 +76,19 @@ class RunCell:
     """Our number from one training run.
 
     ``sweep`` names the sweep config (``experiments/sweep/<scale>/<sweep>.yaml``) and its output
-    folder ``<sweeps>/<sweep>``; ``select[scale]`` the values of the overrides that sweep varies
+    folder ``<sweeps>/<sweep>`` (or, per scale, ``{scale: sweep}``: a run shared with another
+    table at one scale only); ``select[scale]`` the values of the overrides that sweep varies
     which identify the run; ``metric`` which test errors the cell shows (``mean``: ``t_mean /
     r_mean``, ``median``: ``t_median / r_median``, or one of them alone).
     """
 
-    sweep: str
+    sweep: str | Mapping[str, str]
     select: Mapping[str, Mapping[str, str]]
     metric: Metric
+
+    def sweep_at(self, scale: Scale) -> str:
+        """The sweep that holds this cell at ``scale``."""
+        return self.sweep if isinstance(self.sweep, str) else self.sweep[scale]
 
 
 @dataclass(frozen=True)
@@ -407,9 +412,18 @@ GRAPH_ROTATION = PaperTable(
 )
 
 FRAME_COUNTS = (3, 5, 7, 9, 11)
-#: Frames per window in every table but this one, at both scales: the paper's Loop (cross-day)
-#: result (4.68 m) is its 9-frame column.
-PAPER_FRAMES = 9
+#: Frames per window in every table but Table 6, per scale: the paper's Loop (cross-day) result
+#: (4.68 m) is the 9-frame column of its Table 6; the smoke scale uses 3 (a third of the cost).
+TABLE_FRAMES: dict[Scale, int] = {"paper": 9, "smoke": 3}
+
+
+def _frames_cell(n: int) -> RunCell:
+    """Table 6's error at ``n`` frames: Table 1's Loop (cross-day) run at the scale whose other
+    tables use ``n`` frames, else the frames sweep's run."""
+    sweep = {sc: "robotcar" if n == TABLE_FRAMES[sc] else "frames" for sc in SCALES}
+    select = {sc: {"data": SCENES["loop_cross"][sc]} if n == TABLE_FRAMES[sc]
+              else {"data.n_frames": str(n)} for sc in SCALES}
+    return RunCell(sweep, select, "t_mean")
 
 FRAMES = PaperTable(
     key="frames",
@@ -427,15 +441,13 @@ FRAMES = PaperTable(
                     tuple(BenchCell("frames", n) for n in FRAME_COUNTS),
                     "Speed (iters/s), this code"),
                 Row("Mean Error (m)", ("5.28", "5.09", "4.96", "4.68", "4.72"),
-                    tuple(RunCell("robotcar", _scene("loop_cross"), "t_mean") if n == PAPER_FRAMES
-                          else RunCell("frames", _same(str(n), "data.n_frames"), "t_mean")
-                          for n in FRAME_COUNTS),
+                    tuple(_frames_cell(n) for n in FRAME_COUNTS),
                     "Mean Error (m), this code"),
             )
         ),
     ),
-    notes=(f"{PAPER_FRAMES} frames is the setting of every other table (4.68 m, as in Table 1): "
-           "here it is the Loop (cross-day) run of Table 1.",),
+    notes=("The column of the frame count that every other table uses (9 in the paper, where it "
+           "reads 4.68 m as in Table 1; 3 at smoke scale) is Table 1's Loop (cross-day) run.",),
 )
 
 #: The paper's result tables in the paper's order, by key.
@@ -460,7 +472,7 @@ def sweep_keys(sweep: str, scale: Scale) -> frozenset[str]:
         k
         for t in TABLES.values()
         for c in t.cells
-        if isinstance(c, RunCell) and c.sweep == sweep
+        if isinstance(c, RunCell) and c.sweep_at(scale) == sweep
         for k in c.select[scale]
     )
 
@@ -470,18 +482,21 @@ def sweep_cells(sweep: str, scale: Scale) -> list[dict[str, str]]:
     seen: list[dict[str, str]] = []
     for t in TABLES.values():
         for c in t.cells:
-            if isinstance(c, RunCell) and c.sweep == sweep and dict(c.select[scale]) not in seen:
+            if (isinstance(c, RunCell) and c.sweep_at(scale) == sweep
+                    and dict(c.select[scale]) not in seen):
                 seen.append(dict(c.select[scale]))
     return seen
 
 
 def sweep_names() -> list[str]:
-    """Every sweep the tables read, in table order."""
+    """Every sweep the tables read (at either scale), in table order."""
     names: list[str] = []
     for t in TABLES.values():
         for c in t.cells:
-            if c.sweep not in names:
-                names.append(c.sweep)
+            for scale in SCALES:
+                name = c.sweep_at(scale) if isinstance(c, RunCell) else c.sweep
+                if name not in names:
+                    names.append(name)
     return names
 
 
@@ -601,16 +616,17 @@ class SweepResults:
 
     def find(self, cell: RunCell) -> RunRecord | Missing:
         """The run that holds ``cell``: the newest ``ok`` run matching it, else the newest other."""
-        sweep_dir = self.root / cell.sweep
+        sweep = cell.sweep_at(self.scale)
+        sweep_dir = self.root / sweep
         want = dict(cell.select[self.scale])
-        keys = sweep_keys(cell.sweep, self.scale)
-        sweep_id = f"{self.scale}/{cell.sweep}"
+        keys = sweep_keys(sweep, self.scale)
+        sweep_id = f"{self.scale}/{sweep}"
         if not sweep_dir.is_dir():
             return Missing(f"not run: {self._rel(sweep_dir)}/ does not exist "
                            f"(sweep {sweep_id} has not been run)")
         matches = [
             r
-            for r in self.runs(cell.sweep)
+            for r in self.runs(sweep)
             if r.overrides.get("sweep") == sweep_id
             and {k: v for k, v in r.overrides.items() if k in keys} == want
         ]
@@ -790,7 +806,7 @@ def _standin_remark(table: PaperTable) -> str:
         if isinstance(cell, RunCell):
             data = cell.select["smoke"].get("data")
             name = next((s for s, v in SCENES.items() if v["smoke"] == data), None) if data else (
-                SWEEP_SCENES.get(cell.sweep))
+                SWEEP_SCENES.get(cell.sweep_at("smoke")))
             if name and name not in scenes:
                 scenes.append(name)
     pairs = ", ".join(f"{SCENE_TITLES[s]} → {SCENES[s]['smoke']}" for s in scenes)

@@ -1,7 +1,8 @@
 # @package _global_
-# Smoke scale, paper Table 6 (tab:additional insight): 3, 5, 7, 11 input frames on Loop (cross-day).
-# 9 frames (every other table's setting) is Table 1's Loop (cross-day) run; the speed row
-# comes from benchmarks/bench_network.py (robustloc.reproduce writes frames/benchmark.json).
+# Smoke scale, paper Table 6 (tab:additional insight): 5, 7, 9, 11 input frames on Loop (cross-day).
+# 3 frames (every other table's setting at smoke scale) is Table 1's Loop (cross-day) run; the
+# speed row comes from benchmarks/bench_network.py (robustloc.reproduce writes
+# frames/benchmark.json).
 #   robustloc-train -m --config-dir experiments +sweep=smoke/frames
 # (python -m robustloc.reproduce runs every sweep, only the missing cells.)
 defaults:
@@ -11,4 +12,4 @@ defaults:
 hydra:
   sweeper:
     params:
-      data.n_frames: 3,5,7,11
+      data.n_frames: 5,7,9,11
