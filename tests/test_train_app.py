@@ -8,6 +8,7 @@ import math
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -208,6 +209,14 @@ def test_console_multirun_over_graphs(tiny_root, tmp_path):
         assert f"graph={graph}" in res["overrides"]
         saved = OmegaConf.load(sweep / str(job) / ".hydra" / "config.yaml")
         assert saved.model.graph == graph  # the group reaches the model's constructor argument
+    # Evaluating a run's checkpoint with another network config is flagged.
+    last = sweep / "1" / "checkpoints" / "last.ckpt"
+    limits = ["trainer.limit_val_batches=1", "trainer.limit_test_batches=1", f"ckpt_path={last}"]
+    with pytest.warns(UserWarning, match="graph: 'grid' -> 'complete'"):
+        run(_cfg(tiny_root, tmp_path / "e1", *limits, "graph=complete"), mode="eval")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="the model config differs")
+        run(_cfg(tiny_root, tmp_path / "e2", *limits, "graph=grid"), mode="eval")
 
 
 def test_same_seed_same_run_other_seed_other_run(tiny_root, tmp_path):

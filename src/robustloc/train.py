@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import traceback
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import ModelCheckpoint, ProgressBar
 from lightning.pytorch.trainer.states import TrainerStatus
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from robustloc._io import atomic_write
 
@@ -92,6 +93,25 @@ def _per_sequence(results: list[dict[str, Any]], prefix: str) -> dict[str, dict[
     return out
 
 
+def _warn_if_model_differs(cfg: DictConfig, ckpt_path: str) -> None:
+    """Warn when the network config differs from the one saved by the run that wrote
+    ``ckpt_path`` (``<run_dir>/checkpoints/x.ckpt`` next to ``<run_dir>/.hydra/config.yaml``)."""
+    saved_path = Path(ckpt_path).resolve().parent.parent / ".hydra" / "config.yaml"
+    if not saved_path.is_file():
+        return
+    saved = OmegaConf.load(saved_path)
+    if "model" not in saved:
+        return
+    old = OmegaConf.to_container(saved.model, resolve=True)
+    new = OmegaConf.to_container(cfg.model, resolve=True)
+    differ = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    if differ:
+        changes = ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in differ)
+        warnings.warn(f"the model config differs from the training run's ({saved_path}): "
+                      f"{changes}; pass that run's overrides (its .hydra/overrides.yaml)",
+                      stacklevel=2)
+
+
 def _describe(exc: BaseException, trainer: pl.Trainer | None) -> str:
     if isinstance(exc, SystemExit | KeyboardInterrupt) and (
             trainer is None or trainer.state.status == TrainerStatus.INTERRUPTED):
@@ -123,6 +143,7 @@ def run(cfg: DictConfig, overrides: Sequence[str] = (), mode: str = "train",
             results["last_ckpt"] = last or None
         else:
             ckpt = str(cfg.ckpt_path)
+            _warn_if_model_differs(cfg, ckpt)
         results["best_ckpt"] = ckpt
         results["val"] = _metrics(trainer.validate(module, datamodule=datamodule,
                                                    ckpt_path=ckpt), "val")
