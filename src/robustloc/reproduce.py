@@ -108,6 +108,16 @@ def missing_sequences(root: Path, names: Sequence[str]) -> list[tuple[str, Path]
     return out
 
 
+def robotcar_poses_dir() -> Path:
+    """The real RobotCar trajectories that ``synth_robotcar`` is rendered along:
+    ``$ROBUSTLOC_ROBOTCAR_POSES``, else ``$ROBUSTLOC_SHARED/data/robotcar_poses``, else
+    ``shared/data/robotcar_poses`` beside the repository (whatever the working directory)."""
+    if os.environ.get("ROBUSTLOC_ROBOTCAR_POSES"):
+        return Path(os.environ["ROBUSTLOC_ROBOTCAR_POSES"])
+    shared = Path(os.environ.get("ROBUSTLOC_SHARED", REPO.parent / "shared"))
+    return shared / "data" / "robotcar_poses"
+
+
 def prepare_smoke_data(root: Path) -> None:
     """Render the synthetic scenes (cached) and perturb ``synth_robotcar``'s test traversals."""
     from robustloc.data.layout import META_FILE
@@ -119,7 +129,7 @@ def prepare_smoke_data(root: Path) -> None:
         # The smoke root is ours alone: a scene rendered by another generator version or with
         # other settings is rendered again (a matching one stays cached).
         generate_scene(root, scene, image_size=SMOKE_RENDER_SIZE, max_frames=SMOKE_MAX_FRAMES,
-                       overwrite=True)
+                       overwrite=True, trajectory_dir=robotcar_poses_dir())
     for scene, (source, preset) in SMOKE_PERTURBED.items():
         test = [str(s) for s in data_config(scene)["test_sequences"]]
         for seq in test:
