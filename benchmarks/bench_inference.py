@@ -287,8 +287,10 @@ def memory_worker(spec: dict) -> dict:
             ids = np.arange(start, min(start + batch, length))
             yield ids, torch.randn(len(ids), 3, size, size, generator=g)
 
-    with torch.no_grad():  # allocate the model's working memory before the baseline
-        model(torch.randn(1, n, 3, size, size))
+    with torch.no_grad():  # the working memory of full batches is allocated before the baseline
+        features = model.trunk(torch.randn(batch, 3, size, size))
+        model.head(features[:n].expand(batch, n, *features.shape[1:]).clone())
+    frame_bytes = features[0].numel() * features.element_size()
     before = _vm("VmRSS")
     Path("/proc/self/clear_refs").write_text("5")
     cache = FeatureCache()
@@ -302,7 +304,8 @@ def memory_worker(spec: dict) -> dict:
             samples[marks[mark]] = (_vm("VmHWM") - before) / 2**20
     return {"frames": length, "seconds": time.perf_counter() - start,
             "peak_above_start_mb": (_vm("VmHWM") - before) / 2**20,
-            "peak_at": samples, "cache_peak_frames": cache.peak, "span": (n - 1) * skip + 1}
+            "peak_at": samples, "cache_peak_frames": cache.peak, "span": (n - 1) * skip + 1,
+            "all_frames_mb": length * frame_bytes / 2**20}
 
 
 def bench_memory(args) -> None:
@@ -310,7 +313,8 @@ def bench_memory(args) -> None:
           f"N = 5, skip {args.skip}, frame batch 32, random frames in memory; peak RSS above the "
           "resident size at the start, fresh process each")
     print(f"{'frames':>7} {'peak MB':>8} {'after 10% / 50% of the frames':>30} "
-          f"{'cache peak (frames)':>20} {'span':>5} {'seconds':>8}")
+          f"{'cache peak (frames)':>20} {'span':>5} {'seconds':>8} "
+          f"{'features of all frames MB':>26}")
     for frames in args.memory_frames:
         spec = {"frames": frames, "n": 5, "skip": args.skip, "batch": 32,
                 "size": args.memory_size, "backbone": args.memory_backbone,
@@ -321,7 +325,7 @@ def bench_memory(args) -> None:
         at = r["peak_at"]
         print(f"{r['frames']:>7} {r['peak_above_start_mb']:>8.1f} "
               f"{at['0.1']:>19.1f} / {at['0.5']:>8.1f} {r['cache_peak_frames']:>20} "
-              f"{r['span']:>5} {r['seconds']:>8.1f}")
+              f"{r['span']:>5} {r['seconds']:>8.1f} {r['all_frames_mb']:>26.1f}")
 
 
 def main() -> None:
@@ -336,7 +340,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--stream-frames", type=int, default=30)
     p.add_argument("--memory-frames", type=int, nargs="+", default=[1000, 10000])
-    p.add_argument("--memory-size", type=int, default=16)
+    p.add_argument("--memory-size", type=int, default=32)
     p.add_argument("--memory-backbone", default="resnet18")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: the "
                    "2 cores are shared, and spinning OpenMP threads distort timings)")
