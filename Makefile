@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: install test test-all lint bench clean lock
+.PHONY: install test test-all lint bench demo reproduce-tables clean lock
 
 install: $(STAMP)
 
@@ -24,8 +24,17 @@ test-all: install
 lint: install
 	$(BIN)/ruff check .
 
+# Speed and memory targets, reported as ratios measured in one run (not timed tests).
 bench: install
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# Renders synth_loop (cached), trains a small RobustLoc on the CPU, tests, prints the table.
+demo: install
+	$(BIN)/python -m robustloc.demo
+
+# Every table of the paper: SCALE=smoke (default, synthetic) or SCALE=paper DATA_ROOT=...
+reproduce-tables: install
+	PYTHON=$(BIN)/python scripts/reproduce_tables.sh $(REPRODUCE_ARGS)
 
 lock: install
 	{ head -n 2 requirements.lock; $(BIN)/python -m pip freeze --exclude-editable; } > requirements.lock.new
