@@ -96,6 +96,16 @@ def test_rendering_is_deterministic_and_batch_independent(renderer, street):
     assert a.float().std() > 20  # not a blank image
 
 
+def test_views_with_nothing_in_sight(renderer, street):
+    """Beyond the end of the street, looking away from the town: only ground and sky."""
+    pose = np.eye(4)
+    pose[:3, :3] = rotation_zyx(np.array([np.pi]), np.zeros(1), np.zeros(1))[0]
+    pose[:3, 3] = [-60.0, 0.0, 1.8]
+    img, labels = renderer.render_float(pose[None], daylight(10.0), street[1], with_labels=True)
+    assert set(labels.unique().tolist()) == {LABELS["ground"], LABELS["sky"]}
+    assert torch.isfinite(img).all()
+
+
 def _is_colour(pixel: np.ndarray, rgb: tuple[float, float, float]) -> bool:
     on = [pixel[c] for c in range(3) if rgb[c] > 0.5]
     off = [pixel[c] for c in range(3) if rgb[c] < 0.5]

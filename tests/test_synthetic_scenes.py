@@ -50,7 +50,7 @@ def trajectory_file(tmp_path_factory) -> Path:
 
 def _generate(root: Path, trajectory: Path, **kw) -> Path:
     return generate_scene(root, "custom", kw.pop("image_size", 32), trajectories=[trajectory],
-                          progress=False, **kw)  # fmt: skip
+                          workers=0, progress=False, **kw)  # fmt: skip
 
 
 def test_written_poses_are_the_rendered_poses(tmp_path, trajectory_file):
@@ -125,7 +125,7 @@ def test_loop_scenes(tmp_path):
         assert lo < az(loop, name) < hi
         assert min(fogs) <= loop.sequence(name).condition.fog_distance <= max(fogs)
     assert not lo < az(hard, "test_relit") < hi
-    assert hard.sequence("test_fog").condition.fog_distance <= 50.0
+    assert hard.sequence("test_fog").condition.fog_distance <= min(fogs) / 4
     # Parked cars keep clear of every traversal of the town.
     paths = np.concatenate([s.drive.poses[:, :2, 3] for s in loop.sequences + hard.sequences])
     for seq in loop.sequences:
@@ -154,7 +154,7 @@ def test_synth_robotcar_follows_the_real_trajectories(robotcar_poses_dir):
 
 
 def test_scene_loads_through_the_datamodule(tmp_path):
-    generate_scene(tmp_path, "synth_loop", 32, max_frames=24, progress=False)
+    generate_scene(tmp_path, "synth_loop", 32, max_frames=24, workers=0, progress=False)
     data = OmegaConf.load(REPO / "conf/data/synth_loop.yaml")
     cfg = OmegaConf.create({"data_root": str(tmp_path), "data": data})
     dm = instantiate(cfg.data, n_frames=3, skip=2, image_size=32, batch_size=4, num_workers=0,
@@ -171,6 +171,13 @@ def test_scene_loads_through_the_datamodule(tmp_path):
     first = next(iter(dm.test_dataloader()))
     centre = first["frames"][0, 1].item()
     np.testing.assert_allclose(first["poses"][0, 1].numpy(), seq.poses[centre])
+    # synth_loop_hard shares the training days: their files are linked, not rendered again.
+    generate_scene(tmp_path, "synth_loop_hard", 32, max_frames=24, sequences=["train_a"],
+                   workers=0, progress=False)  # fmt: skip
+    a = read_sequence(tmp_path / "synth_loop" / "train_a")
+    b = read_sequence(tmp_path / "synth_loop_hard" / "train_a")
+    np.testing.assert_array_equal(a.poses, b.poses)
+    assert all(p.samefile(q) for p, q in zip(a.image_paths, b.image_paths, strict=True))
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):

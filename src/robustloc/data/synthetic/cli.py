@@ -61,7 +61,7 @@ def _scenes(args: argparse.Namespace) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from robustloc.data.synthetic.generate import default_workers, generate_scene
+    from robustloc.data.synthetic.generate import generate_scene
     from robustloc.data.synthetic.scenes import describe, plan_scene
 
     if args.trajectory and (args.scene is None or len(args.scene) != 1):
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
             args.root, scene, args.image_size, seed=args.seed, sequences=args.sequences,
             trajectory_dir=args.trajectory_dir, trajectories=args.trajectory or None,
             aspect=args.aspect, supersample=args.supersample, batch_size=args.batch_size,
-            workers=default_workers() if args.workers is None else args.workers,
+            workers=args.workers,
             device=args.device, threads=args.threads, max_frames=args.max_frames,
             overwrite=args.overwrite,
             progress=not args.no_progress,

@@ -63,9 +63,9 @@ def sequence_spec(plan: ScenePlan, seq: SequencePlan, settings: RenderSettings) 
                 town.building_style, town.round_centre, seq.traffic.parked_corners,
                 seq.traffic.moving_s0):  # fmt: skip
         digest.update(np.ascontiguousarray(arr).tobytes())
+    # The scene name is left out: the same traversal in two scenes of one town is one spec.
     return {
         "generator_version": GENERATOR_VERSION,
-        "scene": plan.scene,
         "sequence": seq.name,
         "seed": plan.seed,
         "image_size": settings.image_size,
@@ -147,6 +147,38 @@ def _worker_write(seq_dir: str, name: str, frames: np.ndarray) -> int:
     return _WORKER.write(Path(seq_dir), name, frames)
 
 
+def _reuse_sibling(seq_dir: Path, digest: str) -> bool:
+    """Hard-link (or copy) a finished identical sequence of another scene under the same root
+    (e.g. the training days shared by ``synth_loop`` and ``synth_loop_hard``)."""
+    root = seq_dir.parent.parent
+    if not root.is_dir():
+        return False
+    for other in sorted(root.glob(f"*/{seq_dir.name}")):
+        if other == seq_dir or not (other / META_FILE).is_file():
+            continue
+        try:
+            meta = json.loads((other / META_FILE).read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if meta.get("synthetic", {}).get("spec_hash") != digest:
+            continue
+        tmp = seq_dir.with_name(f".{seq_dir.name}.linking")
+        shutil.rmtree(tmp, ignore_errors=True)
+
+        def link(src: str, dst: str) -> None:
+            try:
+                os.link(src, dst)
+            except OSError:
+                shutil.copy2(src, dst)
+
+        shutil.copytree(other, tmp, copy_function=link, ignore=shutil.ignore_patterns(META_FILE))
+        shutil.rmtree(seq_dir, ignore_errors=True)
+        tmp.rename(seq_dir)
+        write_sequence_meta(seq_dir, meta)
+        return True
+    return False
+
+
 def _prepare_folder(seq_dir: Path, spec: dict, overwrite: bool) -> bool:
     """Make ``seq_dir`` ready for rendering ``spec``; False when it is already complete."""
     digest = _spec_hash(spec)
@@ -166,6 +198,8 @@ def _prepare_folder(seq_dir: Path, spec: dict, overwrite: bool) -> bool:
                 "a synthetic one, or use another root"
             )
         shutil.rmtree(seq_dir)
+    if _reuse_sibling(seq_dir, digest):
+        return False
     spec_file = seq_dir / SPEC_FILE
     images = seq_dir / IMAGES_DIR
     try:
@@ -194,7 +228,7 @@ def generate_scene(
     aspect: float = 4.0 / 3.0,
     supersample: int = 1,
     batch_size: int = 16,
-    workers: int = 0,
+    workers: int | None = None,
     device: str | None = None,
     threads: int | None = 1,
     max_frames: int | None = None,
@@ -207,7 +241,8 @@ def generate_scene(
     ``image_size``: short side in pixels (RobotCar-like 66 degree horizontal field of view,
     ``aspect`` = width / height); ``sequences``: a subset (default: all of the scene);
     ``trajectories``: pose files for a custom scene (one sequence each); ``workers`` > 1
-    renders in that many processes; ``threads``: torch CPU threads per rendering process (1,
+    renders in that many processes (None: :func:`default_workers`, one per core on a CPU, none
+    on a GPU; 0 or 1: in this process); ``threads``: torch CPU threads per rendering process (1,
     fastest per core for this workload of many small tensor operations, and robust on shared
     machines: use ``workers`` for more cores; None keeps torch's setting);
     ``device``: torch device (default: CUDA when available); ``max_frames``: keep only the first
@@ -233,6 +268,8 @@ def generate_scene(
     if not jobs:
         return scene_dir
 
+    if workers is None:
+        workers = default_workers()
     gmap = bake_ground_map(plan.town)
     total = sum(len(j[3]) for j in jobs)
     bar = None

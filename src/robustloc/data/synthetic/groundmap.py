@@ -27,10 +27,6 @@ from scipy.spatial import cKDTree
 from robustloc.data.synthetic.road import Polyline, resample
 from robustloc.data.synthetic.town import ROAD_HALF_WIDTH, Town
 
-CHANNELS = ("d_signed", "d_abs", "tx", "ty", "phase_cos", "phase_sin", "crossing", "noise_lo",
-            "noise_mid")  # fmt: skip
-
-
 REACH = 40.0
 """Cells farther than this from every road read as plain verge (``d = REACH``)."""
 

@@ -200,7 +200,8 @@ class Renderer:
 
         grid, window, needed = self._warp(rot, fh, lh)
         cars, car_rgb = self._cars(traffic, times, nb)
-        level, labels = self._render_level(frame, condition, cars, car_rgb, window, needed)
+        level, labels = self._render_level(frame, condition, cars, car_rgb, window, needed,
+                                           with_labels)
         img = F.grid_sample(level, grid, mode="bilinear", align_corners=True)
         if self.ss > 1:
             img = F.avg_pool2d(img, self.ss)
@@ -272,6 +273,8 @@ class Renderer:
                                    0.5 * torch.linalg.norm(self._walls[:, 2:4]
                                                            - self._walls[:, 0:2], dim=1) + 0.5,
                                    frame).any(0)]  # fmt: skip
+        if len(w) == 0:
+            return None
 
         def hit(w):
             ax = w[..., 0] - frame[:, 1, None, None]
@@ -348,6 +351,8 @@ class Renderer:
         r = self._rounds
         r_max = torch.maximum(r[:, 2], r[:, 4])
         r = r[self._seen(r[:, 0:2], r_max + 0.5, frame).any(0)]
+        if len(r) == 0:
+            return None
         r_max = torch.maximum(r[:, 2], r[:, 4])
 
         def rel(r):
@@ -390,20 +395,20 @@ class Renderer:
 
     @staticmethod
     def _nearest(key: torch.Tensor, k: int, per_frame: bool = False):
-        """Indices (B, Wc, k) of the ``k`` smallest keys along the last axis (padded with inf),
-        and those keys. Indices index the object axis (per frame when ``per_frame``)."""
+        """Indices (B, Wc, k) of the ``k`` smallest keys along the last axis of ``key``
+        (B, Wc, N >= 1), padded with inf keys, and those keys. Indices index the object axis
+        (per frame when ``per_frame``)."""
         n = key.shape[-1]
         if n < k:
             key = F.pad(key, (0, k - n), value=math.inf)
-        if key.shape[-1] == 0:
-            shape = (*key.shape[:2], 0)
-            return torch.zeros(shape, dtype=torch.long, device=key.device), key.new_zeros(shape)
         val, idx = torch.topk(key, k, dim=-1, largest=False)
-        return idx.clamp(max=max(n - 1, 0)), val
+        return idx.clamp(max=n - 1), val
 
     # ------------------------------------------------------------------ shading
-    def _render_level(self, frame, cond: Condition, cars, car_rgb, window, needed):
-        """Level images (B, 3, HL, WL), filled inside ``window`` where ``needed``.
+    def _render_level(self, frame, cond: Condition, cars, car_rgb, window, needed,
+                      with_labels: bool = False):  # fmt: skip
+        """Level images (B, 3, HL, WL), filled inside ``window`` where ``needed``, and their
+        labels (B, HL, WL) when ``with_labels`` (else None).
 
         ``frame`` (B, 7) = camera height above the ground, position (x, y), horizontal forward
         (x, y), horizontal left (x, y)."""
@@ -425,6 +430,7 @@ class Renderer:
             groups.append(self._car_candidates(frame, cars, hx, hy, hc, rho))
         if len(self._rounds) and self.budget[2]:
             groups.append(self._round_candidates(frame, hx, hy, hc, rho))
+        groups = [g for g in groups if g is not None]  # None: nothing of that group in view
         inf_default = {"lo1": math.inf, "lo2": math.inf, "hi1": -math.inf, "hi2": -math.inf,
                        "key": math.inf}  # fmt: skip
         if groups:
@@ -451,8 +457,10 @@ class Renderer:
         cand = cand.reshape(nb * ww * max(k_layers, 1), len(CAND)) if k_layers else cand
 
         out = torch.zeros((nb * self.level_h * self.level_w, 3), **f32)
-        labels = torch.full((nb * self.level_h * self.level_w,), 255, dtype=torch.uint8,
-                            device=self.device)  # fmt: skip
+        labels = None
+        if with_labels:
+            labels = torch.full((nb * self.level_h * self.level_w,), 255, dtype=torch.uint8,
+                                device=self.device)  # fmt: skip
         sun_dir = torch.tensor(cond.sun_direction, **f32)
         sun = torch.tensor(cond.sun_rgb, **f32) * cond.sun_intensity
         amb = torch.tensor(cond.ambient_rgb, **f32) * cond.ambient_intensity
@@ -475,24 +483,32 @@ class Renderer:
                 colour = colour * trans + fog * (1 - trans)
             dest = (b * self.level_h + i + r0) * self.level_w + j + c0
             out[dest] = colour * cond.exposure
-            labels[dest] = label
+            if labels is not None:
+                labels[dest] = label
 
         # ---- solids, by kind
         solid = layer >= 0
         idx = torch.nonzero((solid & needed).view(-1), as_tuple=True)[0]
         b_all, i_all, j_all = unflat(idx)
         if k_layers:
-            c_all = cand[(b_all * ww + j_all) * k_layers + layer.view(-1)[idx].long()]
+            row_all = (b_all * ww + j_all) * k_layers + layer.view(-1)[idx].long()
+            kind_all = cand[:, _C["kind"]][row_all]
+        needs = {_BUILDING: ("owner", "d1", "t", "len", "u0", "nx", "ny"),
+                 _CAR: ("owner", "d1", "lo2", "nx", "ny"),
+                 _ROUND: ("owner", "d1", "d2", "lo2", "hi2", "nx", "ny", "px", "py", "b",
+                          "trunk_r", "crown_r", "zc", "hh")}  # fmt: skip
         for kind_value in (_BUILDING, _CAR, _ROUND):
             if not k_layers:
                 break
-            sel = torch.nonzero(c_all[:, _C["kind"]] == kind_value, as_tuple=True)[0]
+            sel = torch.nonzero(kind_all == kind_value, as_tuple=True)[0]
             if len(sel) == 0:
                 continue
-            b, i, j, c = b_all[sel], i_all[sel], j_all[sel], c_all[sel]
+            b, i, j = b_all[sel], i_all[sel], j_all[sel]
+            names = needs[kind_value]
+            c = cand[:, [_C[n] for n in names]][row_all[sel]]
 
-            def col(name, c=c):
-                return c[:, _C[name]]
+            def col(name, c=c, names=names):
+                return c[:, names.index(name)]
 
             hd = hdir.reshape(-1, 2)[b * ww + j]
             g_p, rho_p = gamma[i], rho[j]
@@ -583,8 +599,8 @@ class Renderer:
                 1 - cond.cloud_cover)  # fmt: skip
             colour = self._clouds(colour, fr, dx, dy, dz, cond, sun, amb)
             finish(b, i, j, colour, torch.full_like(dz, math.inf), LABELS["sky"])
-        return (out.view(nb, self.level_h, self.level_w, 3).permute(0, 3, 1, 2),
-                labels.view(nb, self.level_h, self.level_w))
+        level = out.view(nb, self.level_h, self.level_w, 3).permute(0, 3, 1, 2)
+        return level, None if labels is None else labels.view(nb, self.level_h, self.level_w)
 
     def _clouds(self, colour, fr, dx, dy, dz, cond: Condition, sun, amb):
         """Blend a cloud layer at ``_CLOUD_HEIGHT`` (a function of world position, moved by the

@@ -5,7 +5,7 @@
                      inside the range the training days span.
 ``synth_loop_hard``  the same town and training days; test ``test_relit`` (19:20, a low
                      evening sun from outside the training directions, warm light) and
-                     ``test_fog`` (noon in thick fog, overcast).
+                     ``test_fog`` (noon in thick fog, 60 m, overcast).
 ``synth_robotcar``   a town built along the four real RobotCar Loop trajectories, rendered
                      along each of them; the sun is placed for each recording's date and
                      time in Oxford. Paper split: train the 2014-06-26 mornings, test the
@@ -53,7 +53,7 @@ _LOOP_DAYS = {
     "test_a": (11.0, 0.35, 450.0, 0.2),
     "test_b": (13.5, 0.45, 380.0, 0.4),
     "test_relit": (19.33, 0.2, 500.0, 0.3),
-    "test_fog": (12.0, 0.9, 40.0, 0.3),
+    "test_fog": (12.0, 0.9, 60.0, 0.3),
 }
 _LOOP_ORDER = list(_LOOP_DAYS)
 

@@ -64,16 +64,6 @@ class Town:
         0 for the front face, 1 for the others."""
         return box_walls(self.building_corners, self.building_height)
 
-    def solid_distance(self, xy: np.ndarray) -> np.ndarray:
-        """(M,) distance from points (M, 2) to the nearest building or trunk/pole (0 inside)."""
-        d = np.full(len(xy), np.inf)
-        if len(self.building_corners):
-            d = np.minimum(d, _boxes_distance(self.building_corners, xy).min(axis=0))
-        if len(self.round_centre):
-            rr = np.linalg.norm(xy[:, None] - self.round_centre[None], axis=2)
-            d = np.minimum(d, (rr - self.round_shape[None, :, 0]).min(axis=1).clip(min=0))
-        return d
-
 
 def box_walls(corners: np.ndarray, height: np.ndarray, z0: float = 0.0) -> dict[str, np.ndarray]:
     """Four wall segments per counter-clockwise box (see :meth:`Town.walls`)."""
