@@ -62,17 +62,24 @@ def test_default_model_is_the_papers_resnet34():
         assert net(torch.randn(1, 2, 3, 32, 32))["L"].shape == (1, 2, 6)
 
 
-@pytest.mark.parametrize(
-    ("stage", "channels", "stride"), [("stage4", 256, 16), ("stage3", 128, 8), ("stage34", 128, 8)]
-)
-def test_trunk_head_split_reproduces_forward(stage, channels, stride):
+@pytest.mark.parametrize("stage", ["stage4", "stage3", "stage34"])
+def test_trunk_runs_every_per_frame_stage_and_head_reproduces_forward(stage):
     torch.manual_seed(1)
     net = RobustLoc(**SMALL, diffusion_stage=stage).eval()
     x = torch.randn(2, 3, 3, 64, 32)
     with torch.no_grad():
         features = net.trunk(x.flatten(0, 1))
-        assert features.shape == (6, channels, 64 // stride, 32 // stride)
-        split = net.head(features.unflatten(0, (2, 3)))
+        if stage == "stage4":
+            # ResNet18: stage 3 has 256 channels at stride 16, stage 4 512 at stride 32.
+            pooled3, m4 = features
+            assert pooled3.shape == (6, 256) and m4.shape == (6, 512, 2, 1)
+            reference = net.backbone(x.flatten(0, 1), stages=(3, 4))
+            torch.testing.assert_close(pooled3, reference[3].mean(dim=(-2, -1)))
+            torch.testing.assert_close(m4, reference[4])
+            split = net.head(tuple(f.unflatten(0, (2, 3)) for f in features))
+        else:
+            assert features.shape == (6, 256, 4, 2)
+            split = net.head(features.unflatten(0, (2, 3)))
         whole = net(x)
     for level in whole:
         torch.testing.assert_close(split[level], whole[level], rtol=0, atol=0)

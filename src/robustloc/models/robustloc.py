@@ -44,10 +44,11 @@ class RobustLoc(nn.Module):
     rotation encoded by ``self.rotation`` (d = ``self.rotation.dim``). ``self.output_level``
     ("L") is the key of the final prediction. Any N >= 1 and any input size work.
 
-    Split for shared-trunk evaluation: ``trunk(frames (M, 3, H, W)) -> (M, C, h, w)`` is the
-    per-frame part, up to the input of the first stage that diffuses (stage 4's input for
-    ``stage4``, stage 3's input for ``stage3``/``stage34``); ``head(features (B, N, C, h, w))``
-    is the rest, and ``forward(x) == head(trunk(x.flatten(0, 1)).unflatten(0, (B, N)))``.
+    Split for shared-trunk evaluation: ``trunk(frames (M, 3, H, W))`` runs every per-frame
+    stage, up to the first feature-map diffusion: the stage-3 map ``(M, C3, h3, w3)`` when stage
+    3 is diffused (``stage3``/``stage34``), else the pair (pooled stage-3 map ``(M, C3)``,
+    stage-4 map ``(M, C4, h4, w4)``). ``head`` takes those features with leading ``(B, N)`` and
+    runs the rest; ``forward`` is defined by the two, so the split is exact.
     """
 
     output_level = "L"
@@ -90,7 +91,6 @@ class RobustLoc(nn.Module):
         self.backbone = ResNetBackbone(backbone, weights)
         ode = ODEOptions(ode_method, ode_step, ode_rtol, ode_atol, adjoint, t0, t1, t2)
         stages = DIFFUSION_STAGES[diffusion_stage]
-        self.trunk_last_stage = min(stages) - 1
         channels = self.backbone.channels
         self.map_diffusion = nn.ModuleDict(
             {
@@ -116,30 +116,38 @@ class RobustLoc(nn.Module):
             decoder_hidden,
         )
 
-    def trunk(self, frames: torch.Tensor) -> torch.Tensor:
-        """(M, 3, H, W) -> (M, C, h, w): the per-frame stages before the first diffusing one."""
+    def trunk(self, frames: torch.Tensor) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """Every per-frame stage, up to the first feature-map diffusion.
+
+        With a diffused stage-3 map: the stage-3 map (M, C3, h3, w3). Otherwise (stage4, or no
+        feature graph): (pooled stage-3 map (M, C3), stage-4 map (M, C4, h4, w4)), the pooled map
+        being what the level-3 decoder reads."""
         if frames.dim() != 4:
             raise ValueError(f"trunk: frames (M, 3, H, W) expected, got {tuple(frames.shape)}")
-        return self.backbone.run(frames, 0, self.trunk_last_stage)
+        m3 = self.backbone.run(frames, 0, 3)
+        if "3" in self.map_diffusion:
+            return m3
+        return m3.mean(dim=(-2, -1)), self.backbone.run(m3, 4, 4)
 
     def _diffuse(self, stage: int, maps: torch.Tensor, b: int, n: int) -> torch.Tensor:
         if str(stage) not in self.map_diffusion:
             return maps
         return self.map_diffusion[str(stage)](maps.unflatten(0, (b, n))).flatten(0, 1)
 
-    def head(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
-        """(B, N, C, h, w) trunk features -> {level: (B, N, 3 + d)}."""
-        if features.dim() != 5:
-            raise ValueError(
-                f"head: features (B, N, C, h, w) expected, got {tuple(features.shape)}"
-            )
-        b, n = features.shape[:2]
-        x = features.flatten(0, 1)
-        if self.trunk_last_stage < 3:
-            x = self.backbone.run(x, self.trunk_last_stage + 1, 3)
-        m3 = self._diffuse(3, x, b, n)
-        m4 = self._diffuse(4, self.backbone.run(m3, 4, 4), b, n)
-        pooled3 = m3.mean(dim=(-2, -1)).unflatten(0, (b, n))
+    def head(
+        self, features: torch.Tensor | tuple[torch.Tensor, torch.Tensor]
+    ) -> dict[str, torch.Tensor]:
+        """Trunk features with leading (B, N) -> {level: (B, N, 3 + d)}."""
+        if isinstance(features, tuple):
+            pooled3, m4 = features
+            b, n = m4.shape[:2]
+            m4 = m4.flatten(0, 1)
+        else:
+            b, n = features.shape[:2]
+            m3 = self._diffuse(3, features.flatten(0, 1), b, n)
+            pooled3 = m3.mean(dim=(-2, -1)).unflatten(0, (b, n))
+            m4 = self.backbone.run(m3, 4, 4)
+        m4 = self._diffuse(4, m4, b, n)
         pooled4 = m4.mean(dim=(-2, -1)).unflatten(0, (b, n))
         embedding = self.vector_diffusion(pooled4) if self.vector_diffusion is not None else pooled4
         return self.decoder({"3": pooled3, "4": pooled4, "L": embedding})
@@ -150,4 +158,7 @@ class RobustLoc(nn.Module):
                 f"RobustLoc: images (B, N, 3, H, W) expected, got {tuple(images.shape)}"
             )
         b, n = images.shape[:2]
-        return self.head(self.trunk(images.flatten(0, 1)).unflatten(0, (b, n)))
+        features = self.trunk(images.flatten(0, 1))
+        if isinstance(features, tuple):
+            return self.head(tuple(f.unflatten(0, (b, n)) for f in features))
+        return self.head(features.unflatten(0, (b, n)))
