@@ -4,11 +4,9 @@
    ``window``: the in-order window loader and ``model(batch["images"])`` (N trunk passes and N
    image decodes per window); ``shared``: the same loader through ``SharedTrunk`` (the wiring
    for ``RobustLocModule``: one trunk pass per frame, still N decodes per window);
-   ``sequence``: ``predict_sequences`` (one decode and one trunk pass per frame);
-   ``sequence*``: ``predict_sequences`` on the split the issue asks for, where the trunk runs
-   every per-frame stage (ResNet stage 4 included, returning the pooled stage-3 map for the
-   level-3 decoder), built here from the network's parts (``IssueSplit``, valid for
-   ``diffusion_stage=stage4`` only; its outputs are checked against ``model(images)``).
+   ``sequence``: ``predict_sequences`` (one decode and one trunk pass per frame). The trunk is
+   ``RobustLoc.trunk``, which runs every per-frame stage (ResNet stage 4 included when only
+   stage 4 is diffused), so the head runs only what mixes frames and what follows it.
    The pose errors of each path on the centre frames are printed; they must agree.
 2. Streaming latency per new frame (``StreamingLocalizer.push``, causal windows) against one
    frame through a ResNet34 with global pooling and a linear head.
@@ -62,42 +60,6 @@ from robustloc.inference import (
 )
 from robustloc.metrics import PoseErrors
 from robustloc.models import ResNetBackbone, RobustLoc
-
-
-class IssueSplit(nn.Module):
-    """RobustLoc with the trunk/head split at the first operation that mixes frames.
-
-    For ``diffusion_stage="stage4"`` that is the diffusion of ResNet stage 4's output map, so
-    ``trunk`` runs stages 0-4 and returns ``(pooled stage-3 map (M, C3), stage-4 map (M, C4, h,
-    w))``; ``head`` is the diffusion, pooling, vector diffusion and decoders of
-    ``RobustLoc.head``. Benchmark-only: it reuses the network's private parts.
-    """
-
-    def __init__(self, net: RobustLoc) -> None:
-        super().__init__()
-        if set(net.map_diffusion) - {"4"}:
-            raise ValueError("IssueSplit: diffusion_stage=stage4 only")
-        self.net = net
-        self.rotation = net.rotation
-        self.output_level = net.output_level
-
-    def trunk(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        m3 = self.net.backbone.run(frames, 0, 3)
-        return m3.mean(dim=(-2, -1)), self.net.backbone.run(m3, 4, 4)
-
-    def head(self, features: tuple[torch.Tensor, torch.Tensor]) -> dict[str, torch.Tensor]:
-        pooled3, m4 = features
-        b, n = m4.shape[:2]
-        m4 = self.net._diffuse(4, m4.flatten(0, 1), b, n)
-        pooled4 = m4.mean(dim=(-2, -1)).unflatten(0, (b, n))
-        vd = self.net.vector_diffusion
-        return self.net.decoder({"3": pooled3, "4": pooled4,
-                                 "L": vd(pooled4) if vd is not None else pooled4})
-
-    def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
-        b, n = images.shape[:2]
-        pooled3, m4 = self.trunk(images.flatten(0, 1))
-        return self.head((pooled3.unflatten(0, (b, n)), m4.unflatten(0, (b, n))))
 
 
 class BackboneLinear(nn.Module):
@@ -194,20 +156,18 @@ def bench_evaluation(args, seq: PreparedSequence, stats: PoseStats) -> None:
           f"{args.backbone}, loader batch {args.batch}; windows per CPU-second of this process "
           f"(median of {args.repeats}), speed-ups over window by window in CPU time and in wall "
           "time, largest output difference, centre-frame median translation error of each path")
-    names = ("window", "shared", "sequence", "sequence*")
-    print(f"{'N':>3} " + " ".join(f"{k:>9}" for k in names) + "   x CPU: shared seq seq*"
-          "   x wall: shared seq seq*  max|dout|  t_median (m)")
+    names = ("window", "shared", "sequence")
+    print(f"{'N':>3} " + " ".join(f"{k:>9}" for k in names) + "   x CPU: shared seq"
+          "   x wall: shared seq  max|dout|  t_median (m)")
     for n in args.sizes:
         torch.manual_seed(0)
         model = RobustLoc(args.backbone).eval()
-        issue = IssueSplit(model).eval()
         dataset = WindowDataset([seq], stats, model.rotation, FrameTransform(args.size), n,
                                 args.skip)
         loader = DataLoader(dataset, batch_size=args.batch, num_workers=0)
         paths = {"window": lambda m=model, dl=loader: run_window(m, dl),
                  "shared": lambda m=model, dl=loader: run_shared(m, dl),
-                 "sequence": lambda m=model, ds=dataset: run_sequence(m, ds),
-                 "sequence*": lambda m=issue, ds=dataset: run_sequence(m, ds)}
+                 "sequence": lambda m=model, ds=dataset: run_sequence(m, ds)}
         cpu: dict[str, list[float]] = {k: [] for k in paths}
         wall: dict[str, list[float]] = {k: [] for k in paths}
         outputs: dict[str, torch.Tensor] = {}
@@ -238,15 +198,12 @@ def bench_streaming(args, stats: PoseStats) -> None:
     torch.manual_seed(0)
     baseline = BackboneLinear(args.backbone, 6).eval()
     frame = torch.randn(3, args.size, args.size)
-    print(f"{'N':>3} {'baseline ms':>12} {'stream ms':>10} {'stream* ms':>11} {'x':>12} "
-          f"{'x*':>12}")
+    print(f"{'N':>3} {'baseline ms':>12} {'stream ms':>10} {'x':>12}")
     for n in args.sizes:
         model = RobustLoc(args.backbone).eval()
-        localizers = {"stream": StreamingLocalizer(model, stats, n, args.skip),
-                      "stream*": StreamingLocalizer(IssueSplit(model).eval(), stats, n,
-                                                    args.skip)}
+        localizer = StreamingLocalizer(model, stats, n, args.skip)
         steps = {"base": lambda: baseline(frame[None]),
-                 **{k: (lambda loc=loc: loc.push(frame)) for k, loc in localizers.items()}}
+                 "stream": lambda loc=localizer: loc.push(frame)}
         cpu: dict[str, list[float]] = {k: [] for k in steps}
         wall: dict[str, list[float]] = {k: [] for k in steps}
         for i in range(3 + args.stream_frames):
@@ -262,9 +219,8 @@ def bench_streaming(args, stats: PoseStats) -> None:
             return statistics.median(a / b for a, b in zip(t[k], t["base"], strict=True))
 
         ms = {k: 1000 * statistics.median(v) for k, v in cpu.items()}
-        cells = [f"{ratio(k, cpu):.2f} ({ratio(k, wall):.2f})" for k in localizers]
-        print(f"{n:>3} {ms['base']:>12.1f} {ms['stream']:>10.1f} {ms['stream*']:>11.1f} "
-              + " ".join(f"{c:>12}" for c in cells))
+        cell = f"{ratio('stream', cpu):.2f} ({ratio('stream', wall):.2f})"
+        print(f"{n:>3} {ms['base']:>12.1f} {ms['stream']:>10.1f} {cell:>12}")
 
 
 def _vm(key: str) -> int:
@@ -289,8 +245,10 @@ def memory_worker(spec: dict) -> dict:
 
     with torch.no_grad():  # the working memory of full batches is allocated before the baseline
         features = model.trunk(torch.randn(batch, 3, size, size))
-        model.head(features[:n].expand(batch, n, *features.shape[1:]).clone())
-    frame_bytes = features[0].numel() * features.element_size()
+        leaves = features if isinstance(features, tuple) else (features,)
+        windows_in = tuple(f[:n].expand(batch, n, *f.shape[1:]).clone() for f in leaves)
+        model.head(windows_in if isinstance(features, tuple) else windows_in[0])
+    frame_bytes = sum(f[0].numel() * f.element_size() for f in leaves)
     before = _vm("VmRSS")
     Path("/proc/self/clear_refs").write_text("5")
     cache = FeatureCache()
