@@ -272,7 +272,7 @@ def test_speed_row_is_1000_over_the_median_forward_ms_of_the_benchmark(tmp_path,
     assert record["iters_per_s"] == {"3": 50.0, "5": 25.0, "7": 12.5, "9": 10.0, "11": 8.0}
     cells = TABLES["frames"].sections[0].rows[0].ours
     results = SweepResults(tmp_path, "smoke")
-    assert [results.value(c) for c in cells] == ["50.0", "25.0", "12.5", "10.0", "8.0"]
+    assert [results.value(c) for c in cells] == ["50", "25", "12.5", "10", "8"]
 
 
 def test_a_broken_benchmark_is_a_failed_record_that_the_table_notes(tmp_path, monkeypatch):

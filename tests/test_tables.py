@@ -128,7 +128,7 @@ FRAMES_MD = """\
 | #frames | 3 | 5 | 7 | 9 | 11 |
 |---|---|---|---|---|---|
 | Speed (iters/s) | 56 | 55 | 53 | 52 | 50 |
-| Speed (iters/s), this code [smoke] | 61.2 | 40.0 | 33.3 | 25.0 | n/a [1] |
+| Speed (iters/s), this code [smoke] | 61.2 | 40 | 33.3 | 25 | n/a [1] |
 | Mean Error (m) | 5.28 | 5.09 | 4.96 | 4.68 | 4.72 |
 | Mean Error (m), this code [smoke] | 3.14 | 2.72 | n/a [2] | 1.00 | n/a [3] |
 

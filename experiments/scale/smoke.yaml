@@ -24,14 +24,14 @@ data:
   # 48 px is the smallest shorter side whose stage-4 map is 2 x 2 (32 px gives 1 x 1, where the
   # grid and self-cross graphs of Table 5 would degenerate).
   image_size: 48
-  batch_size: 4
+  batch_size: 2
   eval_batch_size: 16
   num_workers: 0
   persistent_workers: false
 
 trainer:
   max_epochs: 1
-  limit_train_batches: 8
+  limit_train_batches: 5
   # Every validation and test window is scored (the smoke scenes are 160 frames a traversal).
   limit_val_batches: null
   limit_test_batches: null

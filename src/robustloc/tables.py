@@ -683,7 +683,7 @@ class SweepResults:
         if not isinstance(value, int | float):
             return Missing(f"benchmark has no speed for {cell.n_frames} frames "
                            f"({self._rel(self.root / cell.sweep / 'benchmark.json')})")
-        return f"{float(value):.1f}"
+        return f"{float(value):.3g}"
 
 
 def _fmt(value: float) -> str:
