@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import tempfile
 import time
 
@@ -86,14 +87,22 @@ def main(argv: list[str] | None = None) -> None:
     workers = default_workers() if args.workers is None else args.workers
     with tempfile.TemporaryDirectory(prefix="bench_synth_") as tmp:
         root = args.root or tmp
-        t0 = time.perf_counter()
+        def cpu_seconds() -> float:
+            own = resource.getrusage(resource.RUSAGE_SELF)
+            kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+            return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+        t0, c0 = time.perf_counter(), cpu_seconds()
         generate_scene(root, "synth_loop", workers=workers, progress=False)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
         n = sum(len(s.drive) for s in plan.sequences)
+        cores = max(workers, 1)
         print(f"generate synth_loop (4 x ~3450 frames = {n} at 171x128, {workers} worker "
-              f"processes): {wall:.1f} s = {n / wall:.1f} frames/s "
+              f"processes): {wall:.1f} s wall = {n / wall:.1f} frames/s "
               f"({'under' if wall < 180 else 'OVER'} the 3-minute target); "
               f"load average now {os.getloadavg()}")  # fmt: skip
+        print(f"  CPU time of all processes: {cpu:.1f} s, i.e. {cpu / cores:.1f} s on {cores} "
+              "dedicated cores if they stay busy")  # fmt: skip
 
 
 if __name__ == "__main__":

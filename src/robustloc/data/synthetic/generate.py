@@ -23,7 +23,13 @@ import torch
 from PIL import Image
 
 from robustloc._io import atomic_path, atomic_write
-from robustloc.data.layout import IMAGES_DIR, META_FILE, image_path, write_sequence_meta
+from robustloc.data.layout import (
+    IMAGES_DIR,
+    META_FILE,
+    POSES_FILE,
+    image_path,
+    write_sequence_meta,
+)
 from robustloc.data.poses import write_prepared_poses
 from robustloc.data.synthetic.camera import PinholeCamera
 from robustloc.data.synthetic.drives import Drive
@@ -286,10 +292,15 @@ def generate_scene(
                 futures = [pool.submit(_worker_write, str(seq_dir), seq.name, todo[lo : lo + 128])
                            for seq, seq_dir, _, todo in jobs
                            for lo in range(0, len(todo), 128)]  # fmt: skip
-                for fut in cf.as_completed(futures):
-                    n = fut.result()
-                    if bar is not None:
-                        bar.update(n)
+                try:
+                    for fut in cf.as_completed(futures):
+                        n = fut.result()
+                        if bar is not None:
+                            bar.update(n)
+                except BaseException:
+                    # Fail fast: do not render the queued chunks before reporting the error.
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    raise
         else:
             saved = torch.get_num_threads()
             try:
@@ -308,7 +319,7 @@ def generate_scene(
             bar.close()
 
     for seq, seq_dir, spec, _ in jobs:
-        write_prepared_poses(seq_dir / "poses.txt", seq.drive.timestamps, seq.drive.poses)
+        write_prepared_poses(seq_dir / POSES_FILE, seq.drive.timestamps, seq.drive.poses)
         meta = {
             "source": "synthetic",
             "image_size": [camera.height, camera.width],
