@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -31,6 +33,9 @@ def test_atomic_write_replaces_or_leaves_untouched(tmp_path):
         assert tmp.suffix == ".png"
         Image.new("RGB", (4, 3)).save(tmp)
     assert Image.open(tmp_path / "img.png").size == (4, 3)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (path.stat().st_mode & 0o777) == 0o666 & ~umask
 
 
 def _write_seq(seq_dir, n=4, meta=True):
