@@ -1,39 +1,16 @@
 # @package _global_
-# Paper scale of the paper-table sweeps (RobustLoc, AAAI 2023, "Implementation"): ResNet34
-# pre-trained on ImageNet, shorter side 128, batch 64, Adam lr 2e-4 / weight decay 5e-4, 300 epochs,
-# 8 attention heads, integration times t0=0, t1=1, t2=2, on one GPU per job. DATA_ROOT points at
-# the prepared real data (robustloc-prepare robotcar / 4seasons / perturb); the ImageNet weights
-# must be in the local torchvision cache. Included by every experiments/sweep/paper/<table>.yaml.
+# Paper scale of the paper-table sweeps: the paper's training settings of conf/experiment/paper.yaml
+# (RobustLoc, AAAI 2023, "Implementation": ResNet34 pre-trained on ImageNet, shorter side 128,
+# batch 64, Adam lr 2e-4 / weight decay 5e-4, 300 epochs, 8 attention heads, t0=0, t1=1, t2=2,
+# 9 frames, one GPU per job) on the prepared real data under DATA_ROOT (robustloc-prepare
+# robotcar / 4seasons / perturb); the ImageNet weights must be in the local torchvision cache.
+# Included by every experiments/sweep/paper/<table>.yaml; this file adds the sweep layout.
 defaults:
-  - override /trainer: gpu
-  - override /optimizer: adam
-  - override /progress_bar: tqdm
-
-model:
-  backbone: resnet34
-  weights: imagenet
-  heads: 8
-  t0: 0.0
-  t1: 1.0
-  t2: 2.0
-
-data:
-  # The paper's Loop (cross-day) result (4.68 m) is the 9-frame column of its frames table
-  # (robustloc.tables.TABLE_FRAMES); the frames table sweeps 3..11 (the paper's maximum).
-  n_frames: 9
-  image_size: 128
-  batch_size: 64
-  num_workers: 8
-
-optimizer:
-  lr: 2.0e-4
-  weight_decay: 5.0e-4
-
-trainer:
-  max_epochs: 300
+  - override /experiment: paper
 
 hydra:
   sweep:
+    # <SWEEPS_DIR>/<scale>/<sweep>/<overrides>: one deterministic folder per table cell.
     dir: ${oc.env:SWEEPS_DIR,sweeps}/${hydra.runtime.choices.sweep}
     subdir: ${hydra.job.override_dirname}
   job:
