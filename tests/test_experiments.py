@@ -50,7 +50,8 @@ def test_experiment_composes_and_runs_a_fast_dev_run(path, tiny_root, tmp_path):
         cfg = compose("config", overrides=[*overrides, f"run_dir={tmp_path}"])
     own = yaml.safe_load(path.read_text()) or {}
     for key, value in _leaves({k: v for k, v in own.items() if k not in ("defaults", "hydra")}):
-        if key not in CHANGED and key != "data_root":
+        interpolated = isinstance(value, str) and "${" in value
+        if key not in CHANGED and key != "data_root" and not interpolated:
             assert OmegaConf.select(cfg, key) == value, f"{path.name}: {key} not applied"
     run(cfg, overrides=overrides)
     results = json.loads((tmp_path / "results.json").read_text())

@@ -1,14 +1,25 @@
 # @package _global_
 # The demo (python -m robustloc.demo, make demo): a small RobustLoc trained for a few minutes on
-# 2 CPU cores on the synthetic synth_loop scene. Smaller than the paper's model: ResNet18 from
-# scratch, 64 px, 3 frames, 4 attention heads, one vector block.
+# 2 CPU cores on the synthetic synth_loop scene. Smaller than the paper's model and schedule:
+# ResNet18 from scratch, 64 px, 3 frames, 4 attention heads, one vector block, 400 steps of
+# batch 16 with Adam at 2e-3 on a cosine schedule, mild augmentation.
 defaults:
   - override /data: synth_loop
   - override /trainer: cpu
   - override /progress_bar: tqdm
+  - override /augmentation: less
+  - override /scheduler: cosine
 
-# The demo renders synth_loop at its own image size, apart from full-size scenes in data/.
+# The demo renders synth_loop at its own size and length, apart from full scenes in data/.
 data_root: data/demo
+
+demo:
+  # Frames rendered per traversal (the whole ~1 km loop has about 3,400 at 0.3 m spacing): the
+  # first ~300 m of the loop, so that the demo stays short. The test traversals stop earlier,
+  # inside the stretch that training sees (the last 10% of each training traversal is the
+  # validation split, data.val_fraction).
+  train_frames: 1000
+  test_frames: 850
 
 model:
   backbone: resnet18
@@ -16,6 +27,15 @@ model:
   heads: 4
   vector_blocks: 1
   decoder_hidden: 64
+
+optimizer:
+  lr: 2.0e-3
+
+scheduler:
+  T_max: ${trainer.max_steps}
+
+module:
+  scheduler_interval: step
 
 data:
   image_size: 64
@@ -25,7 +45,10 @@ data:
   num_workers: 1
 
 trainer:
-  max_epochs: 10
-  # A safety cap so the demo stays within minutes on a slow machine (DD:HH:MM:SS).
-  max_time: "00:00:06:00"
+  max_steps: 400
+  # Validate (and keep the best checkpoint) every 200 steps, across epoch boundaries.
+  check_val_every_n_epoch: null
+  val_check_interval: 200
+  # A safety cap on a slow machine (DD:HH:MM:SS); the best checkpoint so far is tested.
+  max_time: "00:00:12:00"
   log_every_n_steps: 10

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from datetime import datetime
 from pathlib import Path
 
+import torch
 from hydra import compose, initialize_config_dir
 
 from robustloc.baselines_mean import scene_mean_pose_errors
@@ -68,10 +70,17 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"robustloc demo: scene {data.scene} at {data.image_size} px in {data.root} "
           "(rendered once, then cached)", flush=True)
     # Rendered at the training size, so that loading needs no resizing.
-    generate_scene(data.root, data.scene, image_size=data.image_size, progress=True)
+    for sequences, frames in ((data.train_sequences, cfg.demo.train_frames),
+                              (data.test_sequences, cfg.demo.test_frames)):
+        generate_scene(data.root, data.scene, image_size=data.image_size,
+                       sequences=list(sequences), max_frames=frames, progress=True)
     scene_s = time.perf_counter() - start
 
-    print(f"robustloc demo: training ({' '.join(overrides)}) into {run_dir}", flush=True)
+    # The loader workers have cores of their own; more compute threads than the cores left
+    # only contend with them (on 2 shared cores, 2 threads ran several times slower than 1).
+    torch.set_num_threads(max(1, (os.cpu_count() or 1) - int(data.num_workers)))
+    print(f"robustloc demo: training ({' '.join(overrides)}) into {run_dir} with "
+          f"{torch.get_num_threads()} compute thread(s)", flush=True)
     run(cfg, overrides=overrides, mode="train")
     results = json.loads((run_dir / "results.json").read_text())
     model = dict(results["test_per_sequence"])
