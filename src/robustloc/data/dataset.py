@@ -5,21 +5,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch.utils.data import Dataset
-from torchvision.io import ImageReadMode, decode_image, read_file
 
+from robustloc.data.images import read_frame
 from robustloc.data.layout import PreparedSequence
 from robustloc.data.poses import PoseStats
 from robustloc.data.transforms import FrameTransform
 from robustloc.data.windows import random_window_indices, window_indices
 from robustloc.geometry import RotationRepresentation
-
-
-def load_frame(path) -> torch.Tensor:
-    """A prepared image as uint8 (3, H, W); a one-line error naming the file if it is corrupt."""
-    try:
-        return decode_image(read_file(str(path)), mode=ImageReadMode.RGB)
-    except RuntimeError as exc:
-        raise ValueError(f"{path}: not a readable PNG image ({str(exc).splitlines()[0]})") from None
 
 
 class WindowDataset(Dataset):
@@ -96,7 +88,7 @@ class WindowDataset(Dataset):
         decoded: dict[int, torch.Tensor] = {}
         for f in frames.tolist():
             if f not in decoded:
-                decoded[f] = load_frame(paths[f])
+                decoded[f] = read_frame(paths[f])
         images = self.transform(torch.stack([decoded[f] for f in frames.tolist()]))
         return {
             "images": images,

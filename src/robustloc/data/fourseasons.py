@@ -32,17 +32,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from robustloc.data.images import png_size, read_png, resize_shorter, save_png
 from robustloc.data.layout import image_path, is_complete
-from robustloc.data.prepare import (
-    begin_sequence,
-    common_image_size,
-    finish_sequence,
-    png_size,
-    read_png,
-    resize_shorter,
-    run_parallel,
-    save_png,
-)
+from robustloc.data.prepare import begin_sequence, common_image_size, finish_sequence, run_parallel
 
 log = logging.getLogger("robustloc.prepare")
 

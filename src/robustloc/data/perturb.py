@@ -30,15 +30,9 @@ import numpy as np
 import torch
 from kornia.augmentation import RandomRain
 
+from robustloc.data.images import png_size, read_png, save_png
 from robustloc.data.layout import image_path, is_complete, read_sequence
-from robustloc.data.prepare import (
-    begin_sequence,
-    finish_sequence,
-    png_size,
-    read_png,
-    run_parallel,
-    save_png,
-)
+from robustloc.data.prepare import begin_sequence, finish_sequence, run_parallel
 
 log = logging.getLogger("robustloc.prepare")
 

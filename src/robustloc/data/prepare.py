@@ -25,10 +25,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PIL import Image
 from tqdm import tqdm
 
-from robustloc._io import atomic_path, atomic_write
+from robustloc._io import atomic_write
 from robustloc.data.layout import (
     IMAGES_DIR,
     POSES_FILE,
@@ -43,61 +42,6 @@ log = logging.getLogger("robustloc.prepare")
 
 PROGRESS_FILE = ".prepare.json"
 _IMAGE_NAME = re.compile(r"^\d+\.png$")
-
-
-# ---------------------------------------------------------------- images
-
-
-def read_png(path: str | os.PathLike, mode: str | None = "RGB") -> np.ndarray:
-    """Decode an image file into uint8 (H, W, 3) (``mode="RGB"``) or as stored (``mode=None``).
-
-    A missing or undecodable file raises a one-line error naming the path.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: image not found")
-    try:
-        with Image.open(path) as img:
-            img.load()
-            if mode is not None and img.mode != mode:
-                img = img.convert(mode)
-            return np.asarray(img)
-    except (OSError, SyntaxError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable PNG image ({exc})") from None
-
-
-def save_png(path: str | os.PathLike, rgb: np.ndarray) -> None:
-    """Write a uint8 (H, W, 3) array as PNG, atomically."""
-    with atomic_path(path) as tmp:
-        Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(tmp, format="PNG")
-
-
-def png_size(path: str | os.PathLike) -> tuple[int, int] | None:
-    """(H, W) of a complete, intact PNG at ``path``; None if missing, truncated or corrupt."""
-    try:
-        with Image.open(path) as img:
-            img.verify()
-        with Image.open(path) as img:
-            width, height = img.size
-            img.load()
-        return height, width
-    except (OSError, SyntaxError, ValueError):
-        return None
-
-
-def resized_shape(height: int, width: int, size: int) -> tuple[int, int]:
-    """(H, W) after resizing the shorter side to ``size``, keeping the aspect ratio."""
-    scale = size / min(height, width)
-    return max(1, round(height * scale)), max(1, round(width * scale))
-
-
-def resize_shorter(rgb: np.ndarray, size: int) -> np.ndarray:
-    """Resize uint8 (H, W, C) so that its shorter side is ``size`` (PIL bilinear, antialiased)."""
-    height, width = rgb.shape[:2]
-    new_h, new_w = resized_shape(height, width, size)
-    if (new_h, new_w) == (height, width):
-        return rgb
-    return np.asarray(Image.fromarray(rgb).resize((new_w, new_h), Image.Resampling.BILINEAR))
 
 
 # ---------------------------------------------------------------- sequences

@@ -33,18 +33,10 @@ from colour_demosaicing import demosaicing_CFA_Bayer_bilinear
 from PIL import Image
 from scipy.spatial.transform import Rotation, Slerp
 
+from robustloc.data.images import png_size, read_png, resize_shorter, save_png
 from robustloc.data.layout import image_path, is_complete
 from robustloc.data.poses import read_pose_file
-from robustloc.data.prepare import (
-    begin_sequence,
-    common_image_size,
-    finish_sequence,
-    png_size,
-    read_png,
-    resize_shorter,
-    run_parallel,
-    save_png,
-)
+from robustloc.data.prepare import begin_sequence, common_image_size, finish_sequence, run_parallel
 
 log = logging.getLogger("robustloc.prepare")
 

@@ -29,7 +29,8 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
-from robustloc.data.dataset import WindowDataset, load_frame
+from robustloc.data.dataset import WindowDataset
+from robustloc.data.images import read_frame
 from robustloc.data.poses import PoseStats
 from robustloc.geometry import RotationRepresentation
 from robustloc.inference.cache import FeatureCache
@@ -182,7 +183,7 @@ class _Frames(Dataset):
 
     def __getitem__(self, i: int) -> tuple[int, torch.Tensor]:
         frame = int(self.ids[i])
-        return frame, self.transform(load_frame(self.paths[frame])[None])[0]
+        return frame, self.transform(read_frame(self.paths[frame])[None])[0]
 
 
 def predict_sequences(

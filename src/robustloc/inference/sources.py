@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from robustloc.data.dataset import load_frame
+from robustloc.data.images import read_frame
 
 __all__ = ["IMAGE_SUFFIXES", "iter_frames", "iter_image_folder", "iter_video", "list_images"]
 
@@ -48,7 +48,7 @@ def iter_image_folder(folder: str | os.PathLike) -> Iterator[tuple[int, torch.Te
     """``(timestamp, uint8 (3, H, W))`` for each image of ``folder`` (see :func:`list_images`)."""
     paths, timestamps = list_images(folder)
     for path, timestamp in zip(paths, timestamps, strict=True):
-        yield timestamp, load_frame(path)
+        yield timestamp, read_frame(path)
 
 
 def iter_video(path: str | os.PathLike) -> Iterator[tuple[float, torch.Tensor]]:

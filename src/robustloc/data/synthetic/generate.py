@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from PIL import Image
 
-from robustloc._io import atomic_path, atomic_write
+from robustloc._io import atomic_write
+from robustloc.data.images import save_png
 from robustloc.data.layout import (
     IMAGES_DIR,
     META_FILE,
@@ -100,11 +100,6 @@ def _spec_hash(spec: dict) -> str:
     return hashlib.sha1(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _write_png(path: Path, image: np.ndarray) -> None:
-    with atomic_path(path) as tmp:
-        Image.fromarray(image).save(tmp, format="PNG", compress_level=1)
-
-
 class _FrameWriter:
     """Renders frames of one scene and writes their PNGs (used in-process and in workers)."""
 
@@ -130,7 +125,7 @@ class _FrameWriter:
         for lo in range(0, len(frames), bs):
             chunk = frames[lo : lo + bs]
             for f, img in zip(chunk, self.render(name, chunk), strict=True):
-                _write_png(image_path(seq_dir, stamps[f]), img)
+                save_png(image_path(seq_dir, stamps[f]), img, compress_level=1)
         return len(frames)
 
 

@@ -1,0 +1,83 @@
+"""Reading and writing the PNG images of the prepared layout.
+
+Arrays are uint8 ``(H, W, 3)`` RGB (numpy, as PIL stores them); :func:`read_frame` gives the
+channels-first ``(3, H, W)`` torch tensor the datasets feed the network. Decoding goes through
+PIL because torchvision's image codecs are deprecated from torchvision 0.29 on. Every write is
+atomic, so a crash leaves either no file or a complete one.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+from robustloc._io import atomic_path
+
+
+def read_png(path: str | os.PathLike, mode: str | None = "RGB") -> np.ndarray:
+    """Decode an image file into uint8 (H, W, 3) (``mode="RGB"``) or as stored (``mode=None``).
+
+    The array is writable. A missing or undecodable file raises a one-line error naming the path.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: image not found")
+    try:
+        with Image.open(path) as img:
+            img.load()
+            if mode is not None and img.mode != mode:
+                img = img.convert(mode)
+            return np.array(img)
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable PNG image ({exc})") from None
+
+
+def read_frame(path: str | os.PathLike) -> torch.Tensor:
+    """A prepared image as uint8 (3, H, W), errors as :func:`read_png`."""
+    return torch.from_numpy(read_png(path)).permute(2, 0, 1)
+
+
+def save_png(path: str | os.PathLike, rgb: np.ndarray, compress_level: int = 6) -> None:
+    """Write a uint8 (H, W, 3) array as PNG, atomically.
+
+    ``compress_level`` is zlib's 0-9. The synthetic generator writes at 1: on its 171x128 frames
+    that encodes 3x faster than the default 6 for files 15% larger (1.98 vs 6.31 ms, 24.8 vs
+    21.6 KiB per frame, measured on this project's machine), and encoding is a large share of
+    its time.
+    """
+    with atomic_path(path) as tmp:
+        Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(
+            tmp, format="PNG", compress_level=compress_level
+        )
+
+
+def png_size(path: str | os.PathLike) -> tuple[int, int] | None:
+    """(H, W) of a complete, intact PNG at ``path``; None if missing, truncated or corrupt."""
+    try:
+        with Image.open(path) as img:
+            img.verify()
+        with Image.open(path) as img:
+            width, height = img.size
+            img.load()
+        return height, width
+    except (OSError, SyntaxError, ValueError):
+        return None
+
+
+def resized_shape(height: int, width: int, size: int) -> tuple[int, int]:
+    """(H, W) after resizing the shorter side to ``size``, keeping the aspect ratio."""
+    scale = size / min(height, width)
+    return max(1, round(height * scale)), max(1, round(width * scale))
+
+
+def resize_shorter(rgb: np.ndarray, size: int) -> np.ndarray:
+    """Resize uint8 (H, W, C) so that its shorter side is ``size`` (PIL bilinear, antialiased)."""
+    height, width = rgb.shape[:2]
+    new_h, new_w = resized_shape(height, width, size)
+    if (new_h, new_w) == (height, width):
+        return rgb
+    return np.asarray(Image.fromarray(rgb).resize((new_w, new_h), Image.Resampling.BILINEAR))
