@@ -38,7 +38,7 @@ def load_images(paths: list[Path], size: int) -> torch.Tensor:
     out = torch.empty((len(paths), 3, size, size), dtype=torch.uint8)
     for i, p in enumerate(paths):
         img = Image.open(p).convert("RGB").resize((size, size), Image.BILINEAR, reducing_gap=2.0)
-        out[i] = torch.from_numpy(np.asarray(img)).permute(2, 0, 1)
+        out[i] = torch.from_numpy(np.array(img)).permute(2, 0, 1)
     return out
 
 
