@@ -2,8 +2,8 @@
 
 Generates the synthetic ``synth_loop`` scene at the demo's image size (cached in ``data/demo``,
 apart from full-size scenes in ``data/``), trains a small RobustLoc on the CPU with
-``experiment=demo`` (a few minutes), tests the best checkpoint, and prints the test errors of
-each test traversal beside the mean-pose baseline.
+``experiment=demo`` (about 10 minutes on 2 cores), tests the best checkpoint, and prints the
+test errors of each test traversal beside the mean-pose baseline.
 The run folder (checkpoints, ``results.json``, TUM trajectories and ``trajectories.png``) is
 ``outputs/demo/<date>_<time>``. Extra arguments are Hydra overrides, e.g.
 ``python -m robustloc.demo trainer.max_epochs=2``.
