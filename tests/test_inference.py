@@ -98,14 +98,7 @@ def assert_outputs_equal(got: dict, want: dict) -> None:
         torch.testing.assert_close(got[level], want[level], rtol=0, atol=ATOL)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """These tiny networks gain nothing from threads, and on shared cores OpenMP's spinning
-    threads make them several times slower; the previous setting is restored."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -25,12 +25,7 @@ POLE_XY = np.array([45.0, 6.1])
 CAR_XY = np.array([62.0, -4.5])
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
