@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 import torch
 
-from robustloc.data.images import png_size, read_frame, read_png, resize_shorter, save_png
+from robustloc.data.images import (
+    copy_resized,
+    png_size,
+    read_frame,
+    read_png,
+    resize_shorter,
+    save_png,
+)
 
 
 @pytest.fixture
@@ -76,3 +83,15 @@ def test_resize_shorter_keeps_the_aspect_ratio_and_linear_ramps():
     inner = (slice(1, -1), slice(1, -1))
     assert np.abs(out[inner] - expected[inner]).max() <= 1.0
     assert resize_shorter(ramp, 24) is ramp
+
+
+def test_copy_resized_keeps_an_intact_result_and_redoes_a_truncated_one(tmp_path, rgb):
+    src, dst = tmp_path / "src.png", tmp_path / "dst.png"
+    save_png(src, rgb)
+    assert copy_resized((str(src), str(dst), 12)) == (12, 20)
+    np.testing.assert_array_equal(read_png(dst), resize_shorter(rgb, 12))
+    save_png(dst, np.zeros((5, 7, 3), np.uint8))  # an intact earlier result is not redone
+    assert copy_resized((str(src), str(dst), 12)) == (5, 7)
+    dst.write_bytes(dst.read_bytes()[:30])  # a truncated one is
+    assert copy_resized((str(src), str(dst), 12)) == (12, 20)
+    np.testing.assert_array_equal(read_png(dst), resize_shorter(rgb, 12))

@@ -32,9 +32,15 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from robustloc.data.images import png_size, read_png, resize_shorter, save_png
+from robustloc.data.images import copy_resized
 from robustloc.data.layout import image_path, is_complete
-from robustloc.data.prepare import begin_sequence, common_image_size, finish_sequence, run_parallel
+from robustloc.data.prepare import (
+    begin_sequence,
+    common_image_size,
+    finish_sequence,
+    list_raw_folders,
+    run_parallel,
+)
 
 log = logging.getLogger("robustloc.prepare")
 
@@ -180,16 +186,6 @@ def chain_poses(
     return has, out[has]
 
 
-def _prepare_image(task: tuple[str, str, int]) -> tuple[int, int]:
-    src, dst, size = task
-    done = png_size(dst)
-    if done is not None:
-        return done
-    out = resize_shorter(read_png(src, mode="RGB"), size)
-    save_png(dst, out)
-    return out.shape[0], out.shape[1]
-
-
 def prepare_recording(
     recording: str | os.PathLike,
     seq_dir: str | os.PathLike,
@@ -241,7 +237,7 @@ def prepare_recording(
     begin_sequence(seq_dir, {"source": "4seasons", "image_size": image_size})
     tasks = [(str(cam0 / f"{ts}.png"), str(image_path(seq_dir, ts)), image_size)
              for ts in kept.tolist()]
-    sizes = run_parallel(_prepare_image, tasks, workers, desc=seq_dir.name, progress=progress)
+    sizes = run_parallel(copy_resized, tasks, workers, desc=seq_dir.name, progress=progress)
     meta = {
         "source": "4seasons",
         "image_size": common_image_size(seq_dir, sizes),
@@ -258,10 +254,7 @@ def prepare_recording(
 
 def find_recordings(raw_root: str | os.PathLike) -> list[str]:
     """Names of the folders under ``raw_root`` that hold a ``times.txt``."""
-    raw_root = Path(raw_root)
-    if not raw_root.is_dir():
-        raise FileNotFoundError(f"{raw_root}: raw 4Seasons folder not found")
-    return sorted(p.name for p in raw_root.iterdir() if (p / "times.txt").is_file())
+    return list_raw_folders(raw_root, "times.txt", "4Seasons")
 
 
 def prepare_fourseasons(

@@ -74,6 +74,21 @@ def resized_shape(height: int, width: int, size: int) -> tuple[int, int]:
     return max(1, round(height * scale)), max(1, round(width * scale))
 
 
+def copy_resized(task: tuple[str, str, int]) -> tuple[int, int]:
+    """Write image ``src`` as PNG ``dst`` with its shorter side resized to ``size``; (H, W) out.
+
+    ``task = (src, dst, size)``, a tuple so that ``prepare.run_parallel`` can pickle it. An
+    intact ``dst`` from an interrupted run is kept and only measured (resuming).
+    """
+    src, dst, size = task
+    done = png_size(dst)
+    if done is not None:
+        return done
+    out = resize_shorter(read_png(src, mode="RGB"), size)
+    save_png(dst, out)
+    return out.shape[0], out.shape[1]
+
+
 def resize_shorter(rgb: np.ndarray, size: int) -> np.ndarray:
     """Resize uint8 (H, W, C) so that its shorter side is ``size`` (PIL bilinear, antialiased)."""
     height, width = rgb.shape[:2]

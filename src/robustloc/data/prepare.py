@@ -152,6 +152,14 @@ def run_parallel(
         bar.close()
 
 
+def list_raw_folders(raw_root: str | os.PathLike, marker: str, dataset: str) -> list[str]:
+    """Sorted names of the folders under ``raw_root`` that hold a file ``marker``."""
+    raw_root = Path(raw_root)
+    if not raw_root.is_dir():
+        raise FileNotFoundError(f"{raw_root}: raw {dataset} folder not found")
+    return sorted(p.name for p in raw_root.iterdir() if (p / marker).is_file())
+
+
 def default_workers() -> int:
     return max(1, min(8, (os.cpu_count() or 1)))
 

@@ -33,10 +33,16 @@ from colour_demosaicing import demosaicing_CFA_Bayer_bilinear
 from PIL import Image
 from scipy.spatial.transform import Rotation, Slerp
 
-from robustloc.data.images import png_size, read_png, resize_shorter, save_png
+from robustloc.data.images import copy_resized, png_size, read_png, resize_shorter, save_png
 from robustloc.data.layout import image_path, is_complete
 from robustloc.data.poses import read_pose_file
-from robustloc.data.prepare import begin_sequence, common_image_size, finish_sequence, run_parallel
+from robustloc.data.prepare import (
+    begin_sequence,
+    common_image_size,
+    finish_sequence,
+    list_raw_folders,
+    run_parallel,
+)
 
 log = logging.getLogger("robustloc.prepare")
 
@@ -333,10 +339,7 @@ def prepare_traversal(
 
 def find_traversals(raw_root: str | os.PathLike) -> list[str]:
     """Names of the folders under ``raw_root`` that hold a ``stereo.timestamps``."""
-    raw_root = Path(raw_root)
-    if not raw_root.is_dir():
-        raise FileNotFoundError(f"{raw_root}: raw RobotCar folder not found")
-    return sorted(p.name for p in raw_root.iterdir() if (p / "stereo.timestamps").is_file())
+    return list_raw_folders(raw_root, "stereo.timestamps", "RobotCar")
 
 
 def prepare_robotcar(
@@ -363,16 +366,6 @@ def prepare_robotcar(
 # ---------------------------------------------------------------- reference processed package
 
 REFERENCE_IMAGES = "stereo/centre_128"
-
-
-def _copy_image(task: tuple[str, str, int]) -> tuple[int, int]:
-    src, dst, size = task
-    done = png_size(dst)
-    if done is not None:
-        return done
-    out = resize_shorter(read_png(src, mode="RGB"), size)
-    save_png(dst, out)
-    return out.shape[0], out.shape[1]
 
 
 def reference_pose_file(poses_dir: str | os.PathLike, sequence: str) -> Path:
@@ -423,7 +416,7 @@ def prepare_reference_sequence(
                              f"{len(stamps)} images; expected one row per image{hint}")
     begin_sequence(seq_dir, {"source": "reference", "image_size": image_size})
     tasks = [(str(images[ts]), str(image_path(seq_dir, ts)), image_size) for ts in stamps.tolist()]
-    sizes = run_parallel(_copy_image, tasks, workers, desc=seq_dir.name, progress=progress)
+    sizes = run_parallel(copy_resized, tasks, workers, desc=seq_dir.name, progress=progress)
     meta = {
         "source": "reference",
         "image_size": common_image_size(seq_dir, sizes),
