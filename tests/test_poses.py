@@ -110,3 +110,12 @@ def test_pose_stats_normalise_save_load(tmp_path):
     path.write_text(json.dumps({"mean": [1, 2, 3]}))
     with pytest.raises(Exception, match="corrupt pose stats"):
         PoseStats.load(path)
+    # the checkpoint form: plain lists that survive JSON, the same checks naming the source
+    payload = stats.to_dict()
+    assert json.loads(json.dumps(payload)) == payload
+    again = PoseStats.from_dict(payload)
+    assert np.array_equal(again.std, stats.std) and again.source == "scene/train"
+    for bad in ({"mean": [1, 2, 3]}, {"mean": [1, 2, 3], "std": [1, 0, 1]}, [1, 2], None):
+        with pytest.raises(PoseFileError, match=r"^run\.ckpt: corrupt pose stats") as info:
+            PoseStats.from_dict(bad, "run.ckpt")
+        assert "\n" not in str(info.value)

@@ -23,11 +23,9 @@ from hydra import compose, initialize_config_dir
 
 from robustloc.baselines_mean import scene_mean_pose_errors
 from robustloc.data.synthetic import generate_scene
-from robustloc.train import CONFIG_DIR, run
+from robustloc.train import CONFIG_DIR, METRICS, run
 
 __all__ = ["format_table", "main"]
-
-METRICS = ("t_mean", "t_median", "r_mean", "r_median")
 
 
 def format_table(model: dict[str, dict[str, float]], baseline: dict[str, dict[str, float]],

@@ -29,7 +29,7 @@ from torch import nn
 
 from robustloc.data.poses import PoseStats
 from robustloc.geometry import matrix_to_quaternion, quaternion_to_matrix
-from robustloc.inference import SharedTrunk
+from robustloc.inference.sequence import SharedTrunk, has_split
 from robustloc.losses import RobustLocLoss
 from robustloc.metrics import PoseErrors
 from robustloc.trajectory import plot_trajectories, write_tum
@@ -94,9 +94,7 @@ class RobustLocModule(pl.LightningModule):
         self.scheduler_interval = scheduler_interval
         self.monitor = monitor
         self.trajectory_dir = trajectory_dir
-        splittable = callable(getattr(model, "trunk", None)) and callable(
-            getattr(model, "head", None))
-        self.shared = SharedTrunk() if shared_trunk and splittable else None
+        self.shared = SharedTrunk() if shared_trunk and has_split(model) else None
         self.stats: PoseStats | None = None
         self.val_errors = PoseErrors()
         self._test_rows: list[dict[str, torch.Tensor]] = []
@@ -119,16 +117,14 @@ class RobustLocModule(pl.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # Plain lists: checkpoints then load with torch.load(weights_only=True).
         if self.stats is not None:
-            checkpoint["pose_stats"] = {"mean": self.stats.mean.tolist(),
-                                        "std": self.stats.std.tolist(),
-                                        "source": self.stats.source}
+            checkpoint["pose_stats"] = self.stats.to_dict()
         checkpoint["rotation"] = self.model.rotation.name
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         saved = checkpoint.get("pose_stats")
         if saved is None:
             return
-        stats = PoseStats(saved["mean"], saved["std"], saved.get("source", ""))
+        stats = PoseStats.from_dict(saved, "checkpoint")
         if self.stats is not None and not (np.allclose(stats.mean, self.stats.mean)
                                            and np.allclose(stats.std, self.stats.std)):
             rank_zero_warn(

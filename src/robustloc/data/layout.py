@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +39,8 @@ __all__ = [
 IMAGES_DIR = "images"
 POSES_FILE = "poses.txt"
 META_FILE = "meta.json"
+IMAGE_NAME = re.compile(r"^\d+\.png$")
+"""The name of a prepared image, ``<timestamp>.png``."""
 
 
 def image_path(seq_dir: str | os.PathLike, timestamp: int) -> Path:
@@ -97,7 +100,7 @@ def read_sequence(seq_dir: str | os.PathLike, check_images: bool = True) -> Prep
         if not images.is_dir():
             raise FileNotFoundError(f"{images}: images folder not found")
         # Hidden temporary files of an interrupted writer are not images of the sequence.
-        n_png = sum(1 for _ in images.glob("[0-9]*.png"))
+        n_png = sum(1 for p in images.iterdir() if IMAGE_NAME.match(p.name))
         if n_png != len(seq):
             raise ValueError(
                 f"{images}: holds {n_png} PNG images but {seq_dir / POSES_FILE} has "

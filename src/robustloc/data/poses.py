@@ -185,19 +185,31 @@ class PoseStats:
         mean, std = self._as(t)
         return t * std + mean
 
+    def to_dict(self) -> dict:
+        """Plain lists and a string: what JSON files and checkpoints store."""
+        return {"mean": self.mean.tolist(), "std": self.std.tolist(), "source": self.source}
+
+    @classmethod
+    def from_dict(cls, payload: object, where: str | os.PathLike = "pose stats") -> PoseStats:
+        """The inverse of :meth:`to_dict`; a one-line ``PoseFileError`` naming ``where`` if
+        ``payload`` is not a mapping with 3-vectors ``mean`` and ``std``."""
+        try:
+            return cls(payload["mean"], payload["std"], payload.get("source", ""))
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise PoseFileError(
+                f"{where}: corrupt pose stats (expected 3-vectors 'mean' and 'std'): {exc}"
+            ) from None
+
     def save(self, path: str | os.PathLike) -> None:
-        payload = {"mean": self.mean.tolist(), "std": self.std.tolist(), "source": self.source}
-        atomic_write(path, json.dumps(payload, indent=2) + "\n")
+        atomic_write(path, json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PoseStats:
         path = Path(path)
         try:
             payload = json.loads(path.read_text())
-            return cls(payload["mean"], payload["std"], payload.get("source", ""))
         except FileNotFoundError:
             raise FileNotFoundError(f"{path}: pose stats file not found") from None
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            raise PoseFileError(
-                f"{path}: corrupt pose stats (expected JSON with 3-vectors 'mean' and 'std'): {exc}"
-            ) from None
+        except json.JSONDecodeError as exc:
+            raise PoseFileError(f"{path}: corrupt pose stats (expected JSON): {exc}") from None
+        return cls.from_dict(payload, path)

@@ -17,7 +17,6 @@ import argparse
 import json
 import logging
 import os
-import re
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
@@ -29,6 +28,7 @@ from tqdm import tqdm
 
 from robustloc._io import atomic_write
 from robustloc.data.layout import (
+    IMAGE_NAME,
     IMAGES_DIR,
     POSES_FILE,
     image_path,
@@ -41,7 +41,6 @@ from robustloc.data.poses import write_prepared_poses
 log = logging.getLogger("robustloc.prepare")
 
 PROGRESS_FILE = ".prepare.json"
-_IMAGE_NAME = re.compile(r"^\d+\.png$")
 
 
 # ---------------------------------------------------------------- sequences
@@ -64,7 +63,7 @@ def begin_sequence(seq_dir: str | os.PathLike, options: dict[str, Any]) -> bool:
             if p.is_file() and p.name.startswith(".") and ".tmp" in p.name:
                 p.unlink()
     for p in images.iterdir():
-        if p.is_file() and not _IMAGE_NAME.match(p.name):
+        if p.is_file() and not IMAGE_NAME.match(p.name):
             p.unlink()
     record = seq_dir / PROGRESS_FILE
     wanted = json.loads(json.dumps(options))

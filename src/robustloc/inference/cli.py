@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
@@ -60,6 +61,10 @@ def find_run_config(checkpoint: str | os.PathLike) -> Path | None:
             if (parent / name).is_file():
                 return parent / name
     return None
+
+
+def _first_line(err: BaseException) -> str:
+    return (str(err).strip().splitlines() or [type(err).__name__])[0]
 
 
 def _import(path: str) -> type:
@@ -106,23 +111,33 @@ def load_checkpoint(checkpoint: str | os.PathLike, config: str | os.PathLike | N
     try:
         ckpt = torch.load(checkpoint, map_location="cpu", weights_only=True)
     except Exception as err:
-        raise ValueError(f"{checkpoint}: not a readable checkpoint ({str(err).splitlines()[0]})"
+        raise ValueError(f"{checkpoint}: not a readable checkpoint ({_first_line(err)})"
                          ) from None
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt or "pose_stats" not in ckpt:
         raise ValueError(f"{checkpoint}: expected a robustloc checkpoint with 'state_dict' and "
                          "'pose_stats' (written by RobustLocModule)")
-    cfg = OmegaConf.load(config_path)
+    try:
+        cfg = OmegaConf.load(config_path)
+    except yaml.YAMLError as err:
+        raise ValueError(f"{config_path}: not a readable YAML config ({_first_line(err)})"
+                         ) from None
     class_path, kwargs, data = _model_node(cfg, config_path)
     if "rotation" in ckpt:
         kwargs["rotation"] = ckpt["rotation"]
-    model = _import(class_path)(**kwargs)
+    try:
+        model = _import(class_path)(**kwargs)
+    except TypeError as err:
+        raise ValueError(f"{config_path}: the arguments do not fit {class_path} "
+                         f"({_first_line(err)})") from None
     state = {k[len("model."):]: v for k, v in ckpt["state_dict"].items() if k.startswith("model.")}
-    missing, unexpected = model.load_state_dict(state, strict=False)
+    try:
+        missing, unexpected = model.load_state_dict(state, strict=False)
+    except RuntimeError as err:  # a tensor of another shape: strict=False does not cover it
+        missing, unexpected = [_first_line(err)], []
     if missing or unexpected:
         raise ValueError(f"{checkpoint}: weights do not fit the network of {config_path} "
                          f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
-    saved = ckpt["pose_stats"]
-    stats = PoseStats(saved["mean"], saved["std"], saved.get("source", ""))
+    stats = PoseStats.from_dict(ckpt["pose_stats"], checkpoint)
     settings = {k: OmegaConf.select(data, k) if isinstance(data, DictConfig) else data.get(k)
                 for k in DATA_KEYS}
     return LoadedModel(model.to(device).eval(), stats,
@@ -174,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{pose.timestamp} {x:.6f} {y:.6f} {z:.6f} {qx:.6f} {qy:.6f} {qz:.6f} "
                       f"{qw:.6f}", flush=True)
         write_tum(args.output, np.asarray(timestamps), np.stack(ts), np.stack(qs))
-    except (OSError, ValueError, ImportError) as err:
+    except (OSError, ValueError) as err:
         print(f"robustloc-stream: {err}", file=sys.stderr)
         return 1
     print(f"robustloc-stream: {len(timestamps)} poses ({args.window} windows of {n_frames} "

@@ -11,6 +11,7 @@ import re
 from collections.abc import Iterator
 from pathlib import Path
 
+import cv2
 import torch
 
 from robustloc.data.images import read_frame
@@ -60,11 +61,6 @@ def iter_video(path: str | os.PathLike) -> Iterator[tuple[float, torch.Tensor]]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: video file not found")
-    try:
-        import cv2
-    except ImportError:
-        raise ImportError(f"{path}: reading videos needs OpenCV (pip install opencv-python)"
-                          ) from None
     capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():
         raise ValueError(f"{path}: OpenCV cannot open this file as a video")
