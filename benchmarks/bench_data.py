@@ -15,6 +15,7 @@ measured one after the other, not concurrently, so each gets the whole machine.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -113,4 +114,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    # The load says whether the figures had the machine to themselves.
+    started = time.perf_counter()
+    print(f"load average at start: {os.getloadavg()}")
     main()
+    print(f"load average at end: {os.getloadavg()}, {time.perf_counter() - started:.0f} s in all")

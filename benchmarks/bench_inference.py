@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -322,4 +323,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    # The load says whether the figures had the machine to themselves.
+    started = time.perf_counter()
+    print(f"load average at start: {os.getloadavg()}")
     main()
+    print(f"load average at end: {os.getloadavg()}, {time.perf_counter() - started:.0f} s in all")

@@ -64,6 +64,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, help="generation processes (default: per core)")
     parser.add_argument("--root", help="generate into this root (default: a temporary folder)")
     args = parser.parse_args(argv)
+    if args.root and os.path.isdir(os.path.join(args.root, "synth_loop")):
+        # A finished scene would be skipped, and its tiny time reported as generation.
+        parser.error(f"--root {args.root}: already holds synth_loop; name an empty folder")
 
     print(f"cores: {os.cpu_count()}, load average at start: {os.getloadavg()}")
     t0 = time.perf_counter()

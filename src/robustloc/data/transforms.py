@@ -17,8 +17,7 @@ Pixels are normalised with the ImageNet mean/std, which the pretrained ResNet ba
 Resize, crop, noise and normalisation are kornia's. The colour jitter follows torchvision's
 ``ColorJitter`` exactly (per-frame factors, the four adjustments in a random order), with
 torchvision's functional brightness/contrast/saturation and OpenCV's float HSV conversion for the
-hue: kornia's and torchvision's hue shifts cost 58-64 ms per 11-frame 128 x 128 window on one
-core of the 2-core development machine, OpenCV's 11.5 ms, with the same result to 1e-6
+hue, which gives torchvision's result and was chosen for its speed on the CPU
 (``benchmarks/bench_data.py`` measures the whole loader).
 """
 
