@@ -98,6 +98,11 @@ class Renderer:
         self._walls = torch.tensor(
             np.concatenate([walls["a"], walls["b"], walls["z1"][:, None], walls["u0"][:, None],
                             walls["owner"][:, None], walls["normal"]], 1), **f32)  # fmt: skip
+        # Their bounding circles (centre (S, 2), radius (S,)) for culling.
+        self._wall_circles = (
+            0.5 * (self._walls[:, 0:2] + self._walls[:, 2:4]),
+            0.5 * torch.linalg.norm(self._walls[:, 2:4] - self._walls[:, 0:2], dim=1) + 0.5,
+        )
         # Round objects: centre (2), trunk_r, trunk_h, crown_r, crown_zc, crown_hh, owner.
         self._rounds = torch.tensor(
             np.concatenate([town.round_centre, town.round_shape,
@@ -269,10 +274,7 @@ class Renderer:
     def _wall_candidates(self, frame, hx, hy, hc, rho):
         """Nearest building walls per column: dict of (B, Wc, K) tensors (see ``CAND``)."""
         nb, ww = hx.shape[:2]
-        w = self._walls[self._seen(0.5 * (self._walls[:, 0:2] + self._walls[:, 2:4]),
-                                   0.5 * torch.linalg.norm(self._walls[:, 2:4]
-                                                           - self._walls[:, 0:2], dim=1) + 0.5,
-                                   frame).any(0)]  # fmt: skip
+        w = self._walls[self._seen(*self._wall_circles, frame).any(0)]
         if len(w) == 0:
             return None
 
@@ -328,7 +330,7 @@ class Renderer:
         t_in, t_out, _, _ = slab(cars[:, None])
         ok = (t_in < t_out) & (t_in > 0.05) & (t_in < self.max_distance)
         key = torch.where(ok, t_in, torch.full_like(t_in, math.inf))
-        sel, key = self._nearest(key, self.budget[1], per_frame=True)
+        sel, key = self._nearest(key, self.budget[1])
         cs = torch.gather(cars[:, None].expand(-1, key.shape[1], -1, -1), 2,
                           sel[..., None].expand(-1, -1, -1, cars.shape[-1]))  # fmt: skip
         t_in, t_out, nx, ny = slab(cs)
@@ -394,10 +396,9 @@ class Renderer:
         }  # fmt: skip
 
     @staticmethod
-    def _nearest(key: torch.Tensor, k: int, per_frame: bool = False):
+    def _nearest(key: torch.Tensor, k: int):
         """Indices (B, Wc, k) of the ``k`` smallest keys along the last axis of ``key``
-        (B, Wc, N >= 1), padded with inf keys, and those keys. Indices index the object axis
-        (per frame when ``per_frame``)."""
+        (B, Wc, N >= 1), padded with inf keys, and those keys. Indices index the object axis."""
         n = key.shape[-1]
         if n < k:
             key = F.pad(key, (0, k - n), value=math.inf)
@@ -454,7 +455,6 @@ class Renderer:
             if bool((kinds[..., k] == _ROUND).any()):
                 hit |= (g >= lo2[:, None, :, k]) & (g <= hi2[:, None, :, k])
             layer.masked_fill_(hit, k)
-        cand = cand.reshape(nb * ww * max(k_layers, 1), len(CAND)) if k_layers else cand
 
         out = torch.zeros((nb * self.level_h * self.level_w, 3), **f32)
         labels = None
@@ -462,7 +462,8 @@ class Renderer:
             labels = torch.full((nb * self.level_h * self.level_w,), 255, dtype=torch.uint8,
                                 device=self.device)  # fmt: skip
         sun_dir = torch.tensor(cond.sun_direction, **f32)
-        sun = torch.tensor(cond.sun_rgb, **f32) * cond.sun_intensity
+        sun_rgb = torch.tensor(cond.sun_rgb, **f32)
+        sun = sun_rgb * cond.sun_intensity
         amb = torch.tensor(cond.ambient_rgb, **f32) * cond.ambient_intensity
         horizon = torch.tensor(cond.sky_horizon_rgb, **f32)
         zenith = torch.tensor(cond.sky_zenith_rgb, **f32)
@@ -488,63 +489,62 @@ class Renderer:
 
         # ---- solids, by kind
         solid = layer >= 0
-        idx = torch.nonzero((solid & needed).view(-1), as_tuple=True)[0]
-        b_all, i_all, j_all = unflat(idx)
         if k_layers:
+            cand = cand.reshape(nb * ww * k_layers, len(CAND))
+            idx = torch.nonzero((solid & needed).view(-1), as_tuple=True)[0]
+            b_all, i_all, j_all = unflat(idx)
             row_all = (b_all * ww + j_all) * k_layers + layer.view(-1)[idx].long()
             kind_all = cand[:, _C["kind"]][row_all]
-        needs = {_BUILDING: ("owner", "d1", "t", "len", "u0", "nx", "ny"),
-                 _CAR: ("owner", "d1", "lo2", "nx", "ny"),
-                 _ROUND: ("owner", "d1", "d2", "lo2", "hi2", "nx", "ny", "px", "py", "b",
-                          "trunk_r", "crown_r", "zc", "hh")}  # fmt: skip
-        for kind_value in (_BUILDING, _CAR, _ROUND):
-            if not k_layers:
-                break
-            sel = torch.nonzero(kind_all == kind_value, as_tuple=True)[0]
-            if len(sel) == 0:
-                continue
-            b, i, j = b_all[sel], i_all[sel], j_all[sel]
-            names = needs[kind_value]
-            c = cand[:, [_C[n] for n in names]][row_all[sel]]
+            needs = {_BUILDING: ("owner", "d1", "t", "len", "u0", "nx", "ny"),
+                     _CAR: ("owner", "d1", "lo2", "nx", "ny"),
+                     _ROUND: ("owner", "d1", "d2", "lo2", "hi2", "nx", "ny", "px", "py", "b",
+                              "trunk_r", "crown_r", "zc", "hh")}  # fmt: skip
+            for kind_value in (_BUILDING, _CAR, _ROUND):
+                sel = torch.nonzero(kind_all == kind_value, as_tuple=True)[0]
+                if len(sel) == 0:
+                    continue
+                b, i, j = b_all[sel], i_all[sel], j_all[sel]
+                names = needs[kind_value]
+                c = cand[:, [_C[n] for n in names]][row_all[sel]]
 
-            def col(name, c=c, names=names):
-                return c[:, names.index(name)]
+                def col(name, c=c, names=names):
+                    return c[:, names.index(name)]
 
-            hd = hdir.reshape(-1, 2)[b * ww + j]
-            g_p, rho_p = gamma[i], rho[j]
-            owner = col("owner").long()
-            lam_face = col("nx") * sun_dir[0] + col("ny") * sun_dir[1]
-            d_p = col("d1")
-            if kind_value == _ROUND:
-                crown = (g_p >= col("lo2")) & (g_p <= col("hi2"))
-                d_p = torch.where(crown, col("d2"), d_p)
-            z = frame[b, 0] + g_p * d_p / rho_p
-            step = d_p / (rho_p * self._fy)
-            if kind_value == _BUILDING:
-                u = col("u0") + col("t") * col("len")
-                facing = (hd[:, 0] * col("nx") + hd[:, 1] * col("ny")).abs().clamp(min=0.15)
-                du = d_p / (rho_p**2 * self._fx * facing)
-                albedo, glass = self.facades.sample(owner, u, z, torch.maximum(du, step))
-                albedo = albedo + 0.3 * glass[:, None] * sky_mean
-                lam = lam_face.clamp(min=0)
-            elif kind_value == _CAR:
-                roof = g_p > col("lo2")
-                albedo = materials.shade_car(car_rgb[owner], z, step, roof, sky_mean)
-                lam = torch.where(roof, sun_dir[2], lam_face).clamp(min=0)
-            else:
-                rad = torch.where(crown, col("crown_r"), col("trunk_r")).clamp(min=1e-3)
-                depth_in = torch.sqrt((rad**2 - col("b") ** 2).clamp(min=0))
-                nx = (-col("px") - depth_in * hd[:, 0]) / rad
-                ny = (-col("py") - depth_in * hd[:, 1]) / rad
-                nz = torch.where(crown, (z - col("zc")) / col("hh").clamp(min=1e-3),
-                                 torch.zeros_like(nx))  # fmt: skip
-                n3 = torch.stack([nx, ny, nz], 1)
-                n3 = n3 / torch.linalg.norm(n3, dim=1, keepdim=True).clamp(min=1e-6)
-                albedo = materials.shade_round(self._round_style[owner], z, crown,
-                                               torch.atan2(ny, nx), self.noise, cond.season)
-                lam = 0.25 + 0.75 * (n3 @ sun_dir).clamp(min=0)
-            dist = d_p * torch.sqrt(rho_p**2 + g_p**2) / rho_p
-            finish(b, i, j, albedo * (amb + sun * lam[:, None]), dist, int(kind_value))
+                hd = hdir.reshape(-1, 2)[b * ww + j]
+                g_p, rho_p = gamma[i], rho[j]
+                owner = col("owner").long()
+                lam_face = col("nx") * sun_dir[0] + col("ny") * sun_dir[1]
+                d_p = col("d1")
+                if kind_value == _ROUND:
+                    crown = (g_p >= col("lo2")) & (g_p <= col("hi2"))
+                    d_p = torch.where(crown, col("d2"), d_p)
+                z = frame[b, 0] + g_p * d_p / rho_p
+                step = d_p / (rho_p * self._fy)
+                if kind_value == _BUILDING:
+                    u = col("u0") + col("t") * col("len")
+                    facing = (hd[:, 0] * col("nx") + hd[:, 1] * col("ny")).abs().clamp(min=0.15)
+                    du = d_p / (rho_p**2 * self._fx * facing)
+                    albedo, glass = self.facades.sample(owner, u, z, torch.maximum(du, step))
+                    albedo = albedo + 0.3 * glass[:, None] * sky_mean
+                    lam = lam_face.clamp(min=0)
+                elif kind_value == _CAR:
+                    roof = g_p > col("lo2")
+                    albedo = materials.shade_car(car_rgb[owner], z, step, roof, sky_mean)
+                    lam = torch.where(roof, sun_dir[2], lam_face).clamp(min=0)
+                else:
+                    rad = torch.where(crown, col("crown_r"), col("trunk_r")).clamp(min=1e-3)
+                    depth_in = torch.sqrt((rad**2 - col("b") ** 2).clamp(min=0))
+                    nx = (-col("px") - depth_in * hd[:, 0]) / rad
+                    ny = (-col("py") - depth_in * hd[:, 1]) / rad
+                    nz = torch.where(crown, (z - col("zc")) / col("hh").clamp(min=1e-3),
+                                     torch.zeros_like(nx))  # fmt: skip
+                    n3 = torch.stack([nx, ny, nz], 1)
+                    n3 = n3 / torch.linalg.norm(n3, dim=1, keepdim=True).clamp(min=1e-6)
+                    albedo = materials.shade_round(self._round_style[owner], z, crown,
+                                                   torch.atan2(ny, nx), self.noise, cond.season)
+                    lam = 0.25 + 0.75 * (n3 @ sun_dir).clamp(min=0)
+                dist = d_p * torch.sqrt(rho_p**2 + g_p**2) / rho_p
+                finish(b, i, j, albedo * (amb + sun * lam[:, None]), dist, int(kind_value))
 
         # ---- ground
         open_px = (~solid) & needed
@@ -595,8 +595,7 @@ class Renderer:
             colour = horizon + (zenith - horizon) * torch.sqrt(dz.clamp(min=0))[:, None]
             cos_sun = dx * sun_dir[0] + dy * sun_dir[1] + dz * sun_dir[2]
             glow = torch.exp(60.0 * (cos_sun - 1)) * 0.6 + torch.exp(6.0 * (cos_sun - 1)) * 0.15
-            colour = colour + glow[:, None] * torch.tensor(cond.sun_rgb, **f32) * (
-                1 - cond.cloud_cover)  # fmt: skip
+            colour = colour + glow[:, None] * sun_rgb * (1 - cond.cloud_cover)
             colour = self._clouds(colour, fr, dx, dy, dz, cond, sun, amb)
             finish(b, i, j, colour, torch.full_like(dz, math.inf), LABELS["sky"])
         level = out.view(nb, self.level_h, self.level_w, 3).permute(0, 3, 1, 2)

@@ -9,6 +9,7 @@ direction is the vertex order; "left" is the normal ``(-t_y, t_x)`` of the unit 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -19,28 +20,29 @@ class Polyline:
 
     ``points`` (N, 2) vertices; ``closed``; ``s`` (N,) arc length at each vertex (0 at the first);
     ``length`` total length (including the closing edge when closed); ``tangent`` (N, 2) unit
-    tangents; ``normal`` (N, 2) unit left normals.
+    tangents; ``normal`` (N, 2) unit left normals. The derived values are computed once, on
+    first use: treat ``points`` and them as read-only.
     """
 
     points: np.ndarray
     closed: bool
 
-    @property
+    @cached_property
     def edges(self) -> np.ndarray:
         """(N, 2) or (N-1, 2) edge vectors, including the closing edge when closed."""
         nxt = np.roll(self.points, -1, axis=0) if self.closed else self.points[1:]
         return nxt - self.points[: len(nxt)]
 
-    @property
+    @cached_property
     def s(self) -> np.ndarray:
         seg = np.linalg.norm(self.edges, axis=1)
         return np.concatenate([[0.0], np.cumsum(seg)])[: len(self.points)]
 
-    @property
+    @cached_property
     def length(self) -> float:
         return float(np.linalg.norm(self.edges, axis=1).sum())
 
-    @property
+    @cached_property
     def tangent(self) -> np.ndarray:
         p = self.points
         if self.closed:

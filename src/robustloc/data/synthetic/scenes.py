@@ -21,7 +21,7 @@ import datetime as dt
 import math
 import os
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -148,9 +148,7 @@ def _loop_plan(seed: int, names: list[str], scene: str) -> ScenePlan:
 def _fogged(cond: Condition) -> Condition:
     """Thick fog: grey, flat light."""
     grey = (0.72, 0.73, 0.74)
-    return Condition(**{**cond.to_dict(), "fog_distance": cond.fog_distance, "fog_rgb": grey,
-                        "sky_horizon_rgb": grey, "sky_zenith_rgb": (0.66, 0.67, 0.69),
-                        "extra": cond.extra})  # fmt: skip
+    return replace(cond, fog_rgb=grey, sky_horizon_rgb=grey, sky_zenith_rgb=(0.66, 0.67, 0.69))
 
 
 def _trajectory_plan(

@@ -58,14 +58,13 @@ class Town:
     crossings: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def walls(self) -> dict[str, np.ndarray]:
-        """The building walls as segments: ``a``, ``b`` (S, 2), ``z0``, ``z1`` (S,),
-        ``normal`` (S, 2) outward, ``u0`` (S,) facade coordinate at ``a`` (metres along the
-        perimeter from the front-left corner), ``owner`` (S,) building index, ``face`` (S,)
-        0 for the front face, 1 for the others."""
+        """The building walls as segments from the ground up: ``a``, ``b`` (S, 2), top ``z1``
+        (S,), ``normal`` (S, 2) outward, ``u0`` (S,) facade coordinate at ``a`` (metres along
+        the perimeter from the front-left corner), ``owner`` (S,) building index."""
         return box_walls(self.building_corners, self.building_height)
 
 
-def box_walls(corners: np.ndarray, height: np.ndarray, z0: float = 0.0) -> dict[str, np.ndarray]:
+def box_walls(corners: np.ndarray, height: np.ndarray) -> dict[str, np.ndarray]:
     """Four wall segments per counter-clockwise box (see :meth:`Town.walls`)."""
     n = len(corners)
     a = corners.reshape(n * 4, 2)
@@ -77,17 +76,16 @@ def box_walls(corners: np.ndarray, height: np.ndarray, z0: float = 0.0) -> dict[
     return {
         "a": a,
         "b": b,
-        "z0": np.full(n * 4, z0),
         "z1": np.repeat(np.asarray(height, dtype=np.float64), 4),
         "normal": normal,
         "u0": u0.reshape(-1),
         "owner": np.repeat(np.arange(n), 4),
-        "face": np.tile([0, 1, 1, 1], n),
     }
 
 
 def _boxes_distance(corners: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """(Nb, M) distance from points to rectangles given by their 4 corners (0 inside)."""
+    """(Nb, M) distance from points to rectangles given by their 4 corners (Nb, 4, 2), 0 inside:
+    from points ``xy`` (M, 2) shared by all boxes, or (Nb, M, 2) per box."""
     c = corners.mean(axis=1)
     ex = corners[:, 1] - corners[:, 0]
     ey = corners[:, 3] - corners[:, 0]
@@ -95,7 +93,7 @@ def _boxes_distance(corners: np.ndarray, xy: np.ndarray) -> np.ndarray:
     hy = np.linalg.norm(ey, axis=1) / 2
     ux = ex / np.maximum(2 * hx, 1e-12)[:, None]
     uy = ey / np.maximum(2 * hy, 1e-12)[:, None]
-    rel = xy[None] - c[:, None]
+    rel = (xy if xy.ndim == 3 else xy[None]) - c[:, None]
     lx = np.abs(np.einsum("bmk,bk->bm", rel, ux)) - hx[:, None]
     ly = np.abs(np.einsum("bmk,bk->bm", rel, uy)) - hy[:, None]
     return np.hypot(lx.clip(min=0), ly.clip(min=0))
@@ -149,10 +147,7 @@ def build_town(
     corners: list[np.ndarray] = []
     heights: list[float] = []
     stubs: list[Polyline] = []
-
-    def stub_keep() -> list[KeepOut]:
-        return [KeepOut(resample(s.points, 1.0, False).points, 8.0) for s in stubs]
-
+    stub_keep: list[KeepOut] = []  # side streets at 1 m spacing: buildings keep 8 m away
     building_keep = [KeepOut(road_pts, 8.5), *keep]
     length = road.length
     for side in (-1.0, 1.0):
@@ -167,6 +162,7 @@ def build_town(
                     existing = np.array(corners) if corners else np.zeros((0, 4, 2))
                     if not len(existing) or _boxes_distance(existing, pts).min() > 7.0:
                         stubs.append(stub)
+                        stub_keep.append(KeepOut(pts, 8.0))
                 s += gap
                 continue
             blen = rng.uniform(9.0, 28.0)
@@ -177,7 +173,7 @@ def build_town(
             start = s
             for _ in range(5):
                 box = _box_along(road, start + blen / 2, side, blen, setback, depth)
-                if not _clear(box, building_keep + stub_keep(), box=True):
+                if not _clear(box, building_keep + stub_keep, box=True):
                     # Too close to a path (inner side of a bend): shorter and farther back.
                     blen *= 0.8
                     setback += 1.5
@@ -209,7 +205,7 @@ def build_town(
         round_style=np.zeros((0, len(materials.ROUND_COLUMNS))),
         stubs=stubs,
     )
-    _place_rounds(town, rng, keep)
+    _place_rounds(town, rng, keep, road_pts, [k.points for k in stub_keep])
     town.crossings = _place_crossings(road, rng)
     return town
 
@@ -234,11 +230,17 @@ def _side_street(road: Polyline, s_mid: float, side: float, length: float = 30.0
     return resample(np.stack([start, start + length * n]), 0.5, closed=False)
 
 
-def _place_rounds(town: Town, rng: np.random.Generator, keep: list[KeepOut]) -> None:
-    """Trees along tree-lined stretches of sidewalk and street lamps at regular spacing."""
+def _place_rounds(
+    town: Town,
+    rng: np.random.Generator,
+    keep: list[KeepOut],
+    road_pts: np.ndarray,
+    stub_pts: list[np.ndarray],
+) -> None:
+    """Trees along tree-lined stretches of sidewalk and street lamps at regular spacing.
+
+    ``road_pts`` and ``stub_pts``: the road and the side streets resampled at 1 m."""
     road = town.road
-    road_pts = resample(road.points, 1.0, road.closed).points
-    stub_pts = [resample(s.points, 1.0, False).points for s in town.stubs]
     centres: list[np.ndarray] = []
     kinds: list[int] = []
     min_gap = {0: 3.0, 1: 1.5}

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robustloc.data.synthetic.road import Polyline
-from robustloc.data.synthetic.town import LANE_OFFSET, KeepOut, Town, _boxes_distance
+from robustloc.data.synthetic.town import LANE_OFFSET, KeepOut, Town, _boxes_distance, _clear
 
 CAR_LENGTH, CAR_WIDTH, CAR_HEIGHT = 4.4, 1.8, 1.45
 PARKING_OFFSET = 4.5
@@ -96,15 +96,7 @@ def _centre_heading(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _points_to_own_box(corners: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """(K,) distance from point k (K, 2) to box k (K, 4, 2)."""
-    c = corners.mean(axis=1)
-    ex = corners[:, 1] - corners[:, 0]
-    ey = corners[:, 3] - corners[:, 0]
-    hx = np.linalg.norm(ex, axis=1) / 2
-    hy = np.linalg.norm(ey, axis=1) / 2
-    rel = xy - c
-    lx = np.abs((rel * ex).sum(1) / (2 * hx)) - hx
-    ly = np.abs((rel * ey).sum(1) / (2 * hy)) - hy
-    return np.hypot(lx.clip(min=0), ly.clip(min=0))
+    return _boxes_distance(corners, xy[:, None])[:, 0]
 
 
 def draw_traffic(
@@ -145,7 +137,7 @@ def draw_traffic(
                 town.round_centre - centre, axis=1
             ).min() < 3.0:
                 continue
-            if any(_boxes_distance(box[None], k.points)[0].min() < k.clearance for k in keep_out):
+            if not _clear(box, keep_out, box=True):
                 continue
             corners.append(box)
             colours.append(_CAR_PALETTE[rng.integers(len(_CAR_PALETTE))])
