@@ -9,11 +9,13 @@ import pytest
 import torch
 import yaml
 from evo.tools.file_interface import read_tum_trajectory_file
+from scipy.spatial.transform import Rotation
 
 from robustloc.cli import RobustLocCLI, main
 from robustloc.data.datamodule import PoseDataModule
 from robustloc.data.layout import read_sequence
 from robustloc.lit import RobustLocModule
+from robustloc.models import RobustLoc
 from test_train_app import write_tiny_scene
 
 
@@ -56,6 +58,27 @@ def test_fit_one_batch_then_predict_from_a_yaml_config(tiny_root, tmp_path):
     predicted = read_tum_trajectory_file(str(tum))
     truth = read_sequence(tiny_root / "synth_loop" / "test_a")
     np.testing.assert_array_equal(predicted.timestamps, truth.timestamps.astype(np.float64))
+    # The written poses are the centre frames' predictions of the checkpoint's network, computed
+    # here by a plain window-by-window forward, un-normalised in float64 with numpy and decoded
+    # (log q = half the rotation vector) by scipy.
+    model = RobustLoc(backbone="resnet18", heads=2, vector_blocks=1, decoder_hidden=32)
+    model.load_state_dict({k[len("model."):]: v for k, v in saved["state_dict"].items()
+                           if k.startswith("model.")})
+    model.eval()
+    mean = np.asarray(saved["pose_stats"]["mean"], dtype=np.float64)
+    std = np.asarray(saved["pose_stats"]["std"], dtype=np.float64)
+    raw, frames = [], []
+    with torch.no_grad():
+        for batch in cli.datamodule.predict_dataloader():
+            raw.append(model(batch["images"])["L"][:, 3 // 2].double().numpy())
+            frames.append(batch["frames"][:, 3 // 2].numpy())
+    raw = np.concatenate(raw)[np.argsort(np.concatenate(frames), kind="stable")]
+    assert len(raw) == len(truth.timestamps)
+    np.testing.assert_allclose(predicted.positions_xyz, raw[:, :3] * std + mean, rtol=0,
+                               atol=1e-6)
+    q_xyzw = Rotation.from_rotvec(2.0 * raw[:, 3:]).as_quat()
+    q_wxyz = np.roll(q_xyzw, 1, axis=1) * np.where(q_xyzw[:, 3:] < 0, -1.0, 1.0)
+    np.testing.assert_allclose(predicted.orientations_quat_wxyz, q_wxyz, rtol=0, atol=1e-9)
 
 
 def test_data_rotation_is_linked_to_the_network(tiny_root, tmp_path):

@@ -44,6 +44,8 @@ def test_read_frame_is_channels_first_writable_and_warning_free(tmp_path, rgb):
     assert frame.dtype == torch.uint8 and frame.shape == (3, 24, 40)
     np.testing.assert_array_equal(frame.permute(1, 2, 0).numpy(), rgb)
     frame[0, 0, 0] = 7  # the buffer is ours: no read-only numpy memory underneath
+    assert rgb[0, 0, 0] != 7
+    assert read_frame(path)[0, 0, 0] == rgb[0, 0, 0]  # and writing it left no trace elsewhere
 
 
 def test_grey_and_rgba_images_are_read_as_rgb(tmp_path, rgb):
@@ -83,6 +85,23 @@ def test_resize_shorter_keeps_the_aspect_ratio_and_linear_ramps():
     inner = (slice(1, -1), slice(1, -1))
     assert np.abs(out[inner] - expected[inner]).max() <= 1.0
     assert resize_shorter(ramp, 24) is ramp
+
+
+def test_resize_shorter_antialiases_one_pixel_stripes_like_torch():
+    # 1-px stripes (columns, rows, checkerboard) shrunk by 3: an antialiased filter blurs them
+    # to grey, as torch's antialiased bilinear does; point sampling would give 0 / 255 stripes.
+    y, x = np.mgrid[0:24, 0:48]
+    stripes = np.dstack([x % 2, y % 2, (x + y) % 2]).astype(np.uint8) * 255
+    out = resize_shorter(stripes, 8)
+    assert out.shape == (8, 16, 3) and out.dtype == np.uint8
+    as_tensor = torch.from_numpy(stripes).permute(2, 0, 1)[None].double()
+    ref, aliased = (torch.nn.functional.interpolate(
+        as_tensor, size=(8, 16), mode="bilinear", antialias=aa, align_corners=False
+    )[0].permute(1, 2, 0).numpy() for aa in (True, False))
+    inner = (slice(1, -1), slice(1, -1))
+    assert np.abs(out[inner] - ref[inner]).max() <= 1.0
+    assert np.abs(out.astype(float) - 127.5).max() <= 20  # grey, nowhere near 0 or 255
+    assert set(np.unique(aliased[inner])) == {0.0, 255.0}  # what aliasing would have given
 
 
 def test_copy_resized_keeps_an_intact_result_and_redoes_a_truncated_one(tmp_path, rgb):

@@ -8,6 +8,7 @@ memory bound is counted on a stub network whose features are the frame numbers.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import cv2
@@ -238,8 +239,11 @@ def test_shared_trunk_is_plain_forward_in_training_mode_or_without_the_split():
     torch.testing.assert_close(shared(Plain().eval(), images, sequence, frames),
                                Plain()(images))
     stub = FrameNumbers().train()
+    # The stub's plain forward gives each window's frame numbers (pixel 0 of each frame).
+    expected = {"L": torch.arange(6, dtype=torch.float32).reshape(2, 3, 1)}
     for _ in range(2):
-        shared(stub, images, sequence, frames)
+        torch.testing.assert_close(shared(stub, images, sequence, frames), expected,
+                                   rtol=0, atol=0)
     assert stub.seen == 12 and shared.trunk_frames == 0
 
 
@@ -342,7 +346,8 @@ def test_stream_command_writes_an_evo_readable_tum_of_the_streamed_poses(tmp_pat
 
 
 def test_stream_command_reads_a_video_frame_by_frame(tmp_path):
-    save_checkpoint(tmp_path / "model.ckpt", net())
+    model = net()
+    save_checkpoint(tmp_path / "model.ckpt", model)
     (tmp_path / "model.yaml").write_text("backbone: resnet18\n")
     video = tmp_path / "drive.avi"
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (48, 40))
@@ -355,6 +360,23 @@ def test_stream_command_reads_a_video_frame_by_frame(tmp_path):
                  "--n-frames", "3", "--skip", "1", "--image-size", "32"]) == 0
     traj = read_tum_trajectory_file(str(out))
     np.testing.assert_allclose(traj.timestamps, np.arange(6) / 10.0)
+    # The poses are those of the decoded frames (OpenCV, BGR -> RGB), streamed as the command
+    # does by default (causal windows).
+    capture = cv2.VideoCapture(str(video))
+    decoded = []
+    while True:
+        ok, bgr = capture.read()
+        if not ok:
+            break
+        decoded.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    capture.release()
+    assert len(decoded) == 6
+    frames = torch.from_numpy(np.stack(decoded)).permute(0, 3, 1, 2)
+    localizer = StreamingLocalizer(model, STATS, 3, 1, "causal", FrameTransform(32))
+    want = list(localizer.run(zip(np.arange(6) / 10.0, frames, strict=True)))
+    np.testing.assert_allclose(traj.positions_xyz, np.stack([p.t for p in want]), atol=1e-6)
+    np.testing.assert_allclose(traj.orientations_quat_wxyz, np.stack([p.q for p in want]),
+                               atol=1e-9)
 
 
 def test_checkpoint_loads_with_the_hydra_run_config_beside_it(tmp_path):
@@ -404,6 +426,15 @@ def test_checkpoint_loads_with_a_lightning_cli_config(tmp_path):
     loaded = load_checkpoint(tmp_path / "checkpoints" / "best.ckpt")
     assert loaded.data == {"n_frames": 7, "skip": 4}
     assert loaded.model.map_diffusion["4"].block.graph == "grid"
+    assert loaded.model.rotation.name == "logq" and not loaded.model.training
+    x = torch.randn(1, 3, 3, 32, 32, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        got, want = loaded.model(x), model(x)
+    assert list(got) == list(want)
+    for level in want:
+        torch.testing.assert_close(got[level], want[level], rtol=0, atol=0)
+    np.testing.assert_array_equal(loaded.stats.mean, STATS.mean)
+    np.testing.assert_array_equal(loaded.stats.std, STATS.std)
 
 
 def test_stream_command_errors_name_the_path(tmp_path, capsys):
@@ -423,3 +454,34 @@ def test_stream_command_errors_name_the_path(tmp_path, capsys):
                  str(tmp_path / "empty")]) == 1
     assert "do not fit the network" in capsys.readouterr().err
     assert not (tmp_path / "o.tum").exists()
+
+
+@pytest.mark.parametrize("config, message", [
+    ("backbone: [resnet18\n", r"bad\.yaml: not a readable YAML config"),
+    ("backbone: resnet18\nno_such_argument: 1\n", r"bad\.yaml: the arguments do not fit "
+                                                   r"robustloc\.models\.RobustLoc"),
+    # same parameter names, other shapes: load_state_dict raises even with strict=False
+    ("backbone: resnet18\ndecoder_hidden: 64\n", r"model\.ckpt: weights do not fit the network"),
+])
+def test_stream_command_reports_bad_configs_in_one_line(tmp_path, capsys, config, message):
+    save_checkpoint(tmp_path / "model.ckpt", net())
+    (tmp_path / "bad.yaml").write_text(config)
+    (tmp_path / "frames").mkdir()
+    assert main(["--checkpoint", str(tmp_path / "model.ckpt"), "--config",
+                 str(tmp_path / "bad.yaml"), "--input", str(tmp_path / "frames"),
+                 "--output", str(tmp_path / "o.tum")]) == 1
+    err = capsys.readouterr().err
+    assert re.search(message, err) and err.count("\n") == 1, err
+
+
+def test_stream_command_names_a_checkpoint_with_broken_pose_stats(tmp_path, capsys):
+    save_checkpoint(tmp_path / "model.ckpt", net())
+    ckpt = torch.load(tmp_path / "model.ckpt", weights_only=True)
+    del ckpt["pose_stats"]["std"]
+    torch.save(ckpt, tmp_path / "model.ckpt")
+    (tmp_path / "good.yaml").write_text("backbone: resnet18\n")
+    assert main(["--checkpoint", str(tmp_path / "model.ckpt"), "--config",
+                 str(tmp_path / "good.yaml"), "--input", str(tmp_path / "nowhere"),
+                 "--output", str(tmp_path / "o.tum")]) == 1
+    assert "model.ckpt: corrupt pose stats (expected 3-vectors 'mean' and 'std')" in (
+        capsys.readouterr().err)

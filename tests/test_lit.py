@@ -188,6 +188,16 @@ def test_checkpoint_carries_the_stats_for_prediction_without_data(tiny_root, tmp
     np.testing.assert_array_equal(fresh.stats.mean, data.stats.mean)
     batch = next(iter(data.predict_dataloader()))
     assert fresh.predict_step(batch, 0)["t"].shape == (*batch["t"].shape[:2], 3)
+    np.testing.assert_array_equal(fresh.stats.std, data.stats.std)
+    assert fresh.stats.source == data.stats.source
+    assert fresh.stats.source.startswith("scene=synth_loop train=train_a,train_b ")
+    # predict_step un-normalises with them: model output * std + mean (numpy, float64).
+    fresh.eval()
+    with torch.no_grad():
+        got = fresh.predict_step(batch, 0)["t"].numpy()
+        raw = fresh.model(batch["images"])["L"].double().numpy()
+    np.testing.assert_allclose(got, raw[..., :3] * np.asarray(data.stats.std)
+                               + np.asarray(data.stats.mean), rtol=0, atol=1e-6)
 
 
 def test_trajectory_plot_draws_truth_blue_and_estimate_red(tmp_path):
@@ -215,6 +225,21 @@ def test_mean_pose_baseline_closed_form():
     errors = mean_pose_errors(train, np.stack([pose(5.0, 0.0), pose(8.0, 90.0)]))
     assert errors["t_mean"] == pytest.approx(1.5) and errors["t_median"] == pytest.approx(1.5)
     assert errors["r_mean"] == pytest.approx(45.0) and errors["r_median"] == pytest.approx(45.0)
+    # Two training sequences of unequal length: every frame weighs the same. Frames at x = 0,
+    # 10, 20 average to x = 10 (12.5 if each sequence weighed the same). Rotations about z by
+    # -30, 30, 90 degrees: q q^T summed over (cos a/2, sin a/2) in the (w, z) plane is
+    # n/2 I + 1/2 [[C, S], [S, -C]] with C = sum cos a = sqrt(3), S = sum sin a = 1, whose top
+    # eigenvector is the rotation by atan2(S, C) = 30 degrees (49.1 per sequence).
+    train = [np.stack([pose(0.0, -30.0), pose(10.0, 30.0)]), np.stack([pose(20.0, 90.0)])]
+    t, q = mean_pose(train)
+    np.testing.assert_allclose(t, [10.0, 0.0, 0.0], atol=1e-12)
+    half = np.radians(15.0)
+    np.testing.assert_allclose(q, [np.cos(half), 0.0, 0.0, np.sin(half)], atol=1e-12)
+    # Three test poses, so that median and mean differ: errors 0, 3, 12 m and 0, 30, 90 deg.
+    errors = mean_pose_errors(train, np.stack([pose(10.0, 30.0), pose(13.0, 60.0),
+                                               pose(22.0, 120.0)]))
+    assert errors["t_mean"] == pytest.approx(5.0) and errors["t_median"] == pytest.approx(3.0)
+    assert errors["r_mean"] == pytest.approx(40.0) and errors["r_median"] == pytest.approx(30.0)
 
 
 def test_shared_trunk_evaluation_scores_like_the_plain_forward(tiny_root, tmp_path):

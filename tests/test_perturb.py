@@ -124,3 +124,14 @@ def test_perturb_command_line_names_the_new_scene(tmp_path):
     meta = read_sequence(tmp_path / "loop_medium" / "test").meta
     assert meta["perturbation"]["choose"] == ["fog", "snow", "rain", "spatter"]
     assert (tmp_path / "loop_medium" / "train").is_symlink()
+    clean = read_sequence(tmp_path / "loop" / "test")
+    noisy = read_sequence(tmp_path / "loop_medium" / "test")
+    np.testing.assert_array_equal(noisy.timestamps, clean.timestamps)
+    np.testing.assert_array_equal(noisy.poses, clean.poses)
+    assert noisy.poses[0, 0, 3] == 100.0 and noisy.poses[1, 0, 3] == 101.0
+    assert len(noisy.image_paths) == len(clean.image_paths) == 2
+    for k, (a, b) in enumerate(zip(clean.image_paths, noisy.image_paths, strict=True)):
+        x, y = np.asarray(Image.open(a)), np.asarray(Image.open(b))
+        np.testing.assert_array_equal(x, _image(k))  # the source frame, as written
+        assert y.shape == x.shape == (32, 40, 3) and y.dtype == np.uint8
+        assert np.abs(y.astype(int) - x.astype(int)).max() > 10, b.name

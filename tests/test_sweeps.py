@@ -4,6 +4,7 @@ run through the real Hydra multirun machinery on a tiny prepared scene; only mis
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import subprocess
 import sys
@@ -206,6 +207,10 @@ def test_a_frames_cell_runs_as_a_hydra_multirun_and_fills_its_table_cell(tmp_pat
     results = SweepResults(sweeps, "smoke")
     value = results.value(TABLES["frames"].sections[0].rows[1].ours[1])
     assert isinstance(value, str) and float(value) >= 0.0
+    # The cell is that run's test mean translation error, as the tables round it (2 decimals).
+    run_results = json.loads((run_dirs[0] / "results.json").read_text())
+    assert run_results["status"] == "ok"
+    assert value == f"{run_results['test']['t_mean']:.2f}"
     assert reproduce.pending_cells("frames", "smoke", results) == [
         {"data.n_frames": n} for n in ("7", "9", "11")]
     out = tmp_path / "tables"

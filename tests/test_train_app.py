@@ -91,6 +91,10 @@ def test_fast_dev_run_compose_api_writes_results(tiny_root, tmp_path):
     assert set(res["test"]) == {"t_mean", "t_median", "r_mean", "r_median"}
     assert value == res["val"]["t_median"] and math.isfinite(value)
     assert set(res["test_per_sequence"]) <= {"test_a", "test_b"}
+    # fast_dev_run tests one batch (eval_batch_size=8 windows): the first 8 frames of test_a,
+    # so that sequence's metrics are the overall ones.
+    assert set(res["test_per_sequence"]) == {"test_a"}
+    assert res["test_per_sequence"]["test_a"] == pytest.approx(res["test"], rel=1e-12)
 
 
 def test_eval_from_checkpoint_reproduces_fit_test_metrics(tiny_root, tmp_path):
@@ -167,11 +171,18 @@ def test_root_data_defaults_match_the_datamodule_signature(tiny_root, tmp_path):
 
 
 def test_launcher_configs_compose(tiny_root, tmp_path):
+    targets = {
+        "basic": "hydra._internal.core_plugins.basic_launcher.BasicLauncher",
+        "joblib": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher",
+        "submitit_slurm": "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher",
+        "slurm_gpu": "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher",
+    }
     for launcher in ("basic", "joblib", "submitit_slurm", "slurm_gpu"):
         with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
             cfg = compose("config", overrides=[f"hydra/launcher={launcher}"],
                           return_hydra_config=True)
         assert "_target_" in cfg.hydra.launcher
+        assert cfg.hydra.launcher._target_ == targets[launcher], launcher
     assert cfg.hydra.launcher.gpus_per_node == 1
 
 
