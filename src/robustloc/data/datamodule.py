@@ -158,7 +158,8 @@ class PoseDataModule(L.LightningDataModule):
             digest.update(name.encode() + b"\0")
             digest.update((self.scene_dir / name / POSES_FILE).read_bytes())
         split = "" if self.val_split == "tail" else (
-            f" val_split={self.val_split} val_block={self.val_block} guard={self.guard}")
+            f" val_split={self.val_split} val_block={self.val_block} guard={self.guard}"
+            " staggered")
         return (f"scene={self.scene} train={','.join(self.train_sequences)} "
                 f"val_fraction={self.val_fraction:g}{split} "
                 f"poses_sha256={digest.hexdigest()[:16]}")
@@ -216,8 +217,12 @@ class PoseDataModule(L.LightningDataModule):
             return
         train = self._read(self.train_sequences)
         test = self._read(self.test_sequences)
+        # The traversals of a scene drive one route at about the same pace: staggered blocks keep
+        # every stretch of it in some traversal's training frames (aligned ones left holes that
+        # the test traversals fell into).
         carved = [carve_validation(len(s), self.val_fraction, self.val_split, self.val_block,
-                                   self.guard) for s in train]
+                                   self.guard, phase=(j + 0.5) / len(train))
+                  for j, s in enumerate(train)]
         for seq, (fit, _) in zip(train, carved, strict=True):
             if not fit:
                 raise ValueError(f"{seq.path}: no training frame left after validation carving")

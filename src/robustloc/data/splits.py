@@ -74,12 +74,15 @@ def carve_validation(
     mode: str = "interleaved",
     block: int = 50,
     guard: int = 0,
+    phase: float = 0.5,
 ) -> tuple[list[range], list[range]]:
     """Split frames ``0..length-1`` of a training sequence into (training, validation) ranges.
 
     ``round(length * val_fraction)`` frames (at least one when ``val_fraction > 0``) become
     validation frames. ``tail``: the last ones, one range. ``interleaved``: ``k`` blocks of about
-    ``block`` frames centred at ``(i + 1/2) length / k``, each with ``guard`` frames on both sides
+    ``block`` frames centred at ``(i + phase) length / k`` (``phase`` in [0, 1); give the
+    traversals of one route different phases so that every stretch of road stays in some
+    traversal's training frames), each with ``guard`` frames on both sides
     that belong to neither split (use one window span, so that no training frame is a near
     duplicate of a validation frame); fewer blocks when the guards would not fit. Windows never
     cross a range, so no training window holds a validation frame. Deterministic; at least one
@@ -90,6 +93,8 @@ def carve_validation(
         raise ValueError(f"val_fraction: expected a number in [0, 1), got {val_fraction}")
     if mode not in VAL_SPLITS:
         raise ValueError(f"val_split: expected one of {VAL_SPLITS}, got {mode!r}")
+    if not 0.0 <= phase < 1.0:
+        raise ValueError(f"validation phase: expected a number in [0, 1), got {phase}")
     if block < 1 or guard < 0:
         raise ValueError(f"val_block >= 1 and a guard >= 0 expected, got {block}, {guard}")
     n_val = 0 if val_fraction == 0 else max(1, round(length * val_fraction))
@@ -113,7 +118,7 @@ def carve_validation(
                       f"{n_val} validation frames", stacklevel=2)
         guard = fitting
     sizes = [n_val // k + (i < n_val % k) for i in range(k)]
-    starts = [min(max(round((i + 0.5) * length / k - size / 2), guard), length - guard - size)
+    starts = [min(max(round((i + phase) * length / k - size / 2), guard), length - guard - size)
               for i, size in enumerate(sizes)]
     val = [range(a, a + size) for a, size in zip(starts, sizes, strict=True)]
     train, cursor = [], 0
