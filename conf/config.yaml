@@ -37,6 +37,16 @@ monitor: val/t_median
 ckpt_path: null
 # train: test the best checkpoint after fitting.
 test: true
+# train and eval: also test on these sets, name -> data keys to replace (the same test
+# traversals perturbed: {hard: {scene: robotcar_loop_hard}}); results.json's extra_tests.
+extra_tests: {}
+
+# RobustLoc's widths (conf/model/robustloc.yaml reads them), kept outside the model node so that
+# a scale preset can shrink RobustLoc and leave the baselines' nodes alone.
+robustloc_width:
+  heads: 8
+  vector_blocks: 3
+  decoder_hidden: 128
 
 # The datamodule's constructor arguments beyond a data config's scene and split, at their
 # defaults, so that e.g. `data.n_frames=3` overrides them (tests check they match the signature).

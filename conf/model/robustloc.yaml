@@ -13,8 +13,8 @@ diffusion: ${ablation.diffusion}
 branched_decoder: ${ablation.branched_decoder}
 multi_level: ${ablation.multi_level}
 multi_layer_concat: ${ablation.multi_layer_concat}
-heads: 8
-vector_blocks: 3
+heads: ${robustloc_width.heads}
+vector_blocks: ${robustloc_width.vector_blocks}
 # One Euler step of size 1 per interval is the authors' integration (one residual step x + f(x));
 # rk4 / dopri5 also work.
 ode_method: euler
@@ -26,6 +26,6 @@ t0: 0.0
 t1: 1.0
 t2: 2.0
 scaled_attention: false
-decoder_hidden: 128
+decoder_hidden: ${robustloc_width.decoder_hidden}
 # "paper" (the paper's equations) or "reference" (the authors' released code, docs/models.md).
 flavor: paper

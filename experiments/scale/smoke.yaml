@@ -11,9 +11,12 @@ defaults:
 # The synthetic scenes of the tables, kept apart from the demo's data/ so image sizes never mix.
 data_root: ${oc.env:SMOKE_DATA_ROOT,data/smoke}
 
+# Every network's trunk (model=robustloc or a baseline); RobustLoc's own widths apart.
 model:
   backbone: resnet18
   weights: none
+
+robustloc_width:
   heads: 2
   vector_blocks: 1
   decoder_hidden: 32

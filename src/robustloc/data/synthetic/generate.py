@@ -249,6 +249,7 @@ def generate_scene(
     max_frames: int | None = None,
     overwrite: bool = False,
     progress: bool = True,
+    procedural: bool = False,
 ) -> Path:
     """Render ``scene`` into ``<root>/<scene>/<sequence>/`` (the prepared layout) and return the
     scene folder. Cached and resumable (see the module docstring).
@@ -261,9 +262,10 @@ def generate_scene(
     fastest per core for this workload of many small tensor operations, and robust on shared
     machines: use ``workers`` for more cores; None keeps torch's setting);
     ``device``: torch device (default: CUDA when available); ``max_frames``: keep only the first
-    frames of each sequence (quick looks and tests; part of the cached settings).
+    frames of each sequence (quick looks and tests; part of the cached settings);
+    ``procedural``: see :func:`~robustloc.data.synthetic.scenes.plan_scene`.
     """
-    plan = plan_scene(scene, seed, trajectory_dir, trajectories)
+    plan = plan_scene(scene, seed, trajectory_dir, trajectories, procedural=procedural)
     if max_frames is not None:
         plan = truncate(plan, max_frames)
     settings = RenderSettings(image_size, aspect, supersample, batch_size, device)

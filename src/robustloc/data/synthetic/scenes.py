@@ -226,9 +226,12 @@ def plan_scene(
     seed: int = 0,
     trajectory_dir: str | os.PathLike | None = None,
     trajectories: list[str | os.PathLike] | None = None,
+    procedural: bool = False,
 ) -> ScenePlan:
     """The plan of a built-in scene, or of a custom scene along ``trajectories`` (pose files
-    in the ``_tR``/``_tq`` formats; one sequence per file, named by its stem)."""
+    in the ``_tR``/``_tq`` formats; one sequence per file, named by its stem). ``procedural``:
+    ``synth_robotcar`` drives procedural Loop recordings even where ``trajectory_dir`` or
+    ``$ROBUSTLOC_ROBOTCAR_POSES`` names real ones (results that need no file from elsewhere)."""
     if trajectories:
         files = {}
         for t in trajectories:
@@ -250,7 +253,7 @@ def plan_scene(
     train, test = SPLITS[scene]
     if scene == "synth_robotcar":
         folder = Path(trajectory_dir) if trajectory_dir else default_trajectory_dir()
-        if folder is None:
+        if folder is None or procedural:
             return _procedural_recordings_plan(seed, scene, train + test)
         if not folder.is_dir():
             raise FileNotFoundError(
