@@ -7,6 +7,7 @@ tests a given checkpoint. Every run writes
     {"status": "ok" | "failed" | "preempted", "error": str | null, "overrides": [...],
      "val": {"t_mean", "t_median", "r_mean", "r_median", "recall_0.25m_2deg", ...},
      "test": {...} | null, "test_per_sequence": {sequence: {...}},
+     "extra_tests": {name: {"test", "test_per_sequence", "baseline"}},  # with extra_tests
      "best_ckpt": str | null, ...}
 
 and returns the validation metric ``monitor`` (for sweepers). In a multirun a failed job is
@@ -200,6 +201,36 @@ def _flat(node: Any, prefix: str = "") -> dict[str, Any]:
             else str(node)}
 
 
+def _extra_tests(cfg: DictConfig, built: Built, ckpt: str | None) -> dict[str, dict]:
+    """Test ``ckpt`` on each of ``cfg.extra_tests`` (name -> keys replacing those of ``cfg.data``,
+    e.g. ``{scene: synth_robotcar_hard}``: the same test traversals, perturbed), so that one
+    training run answers for several test sets. Each gets its trajectories in
+    ``trajectories/<name>/`` and ``{"test", "test_per_sequence", "baseline"}`` in the results."""
+    out: dict[str, dict] = {}
+    module = built.module
+    main_dir = getattr(module, "trajectory_dir", None)
+    try:
+        for name, changes in cfg.extra_tests.items():
+            if not isinstance(changes, DictConfig):
+                raise ValueError(f"extra_tests.{name}: expected a mapping of data keys to "
+                                 f"replace (e.g. {{scene: ...}}), got {changes!r}")
+            unknown = sorted(set(changes) - set(cfg.data))
+            if unknown:
+                raise ValueError(f"extra_tests.{name}: {', '.join(unknown)} not a key of data")
+            data = OmegaConf.merge(cfg.data, changes)
+            datamodule = instantiate_node(data)
+            if main_dir is not None:
+                module.trajectory_dir = str(Path(main_dir) / str(name))
+            tested = built.trainer.test(module, datamodule=datamodule, ckpt_path=ckpt)
+            out[str(name)] = {"test": _metrics(tested, "test"),
+                              "test_per_sequence": _per_sequence(tested, "test"),
+                              "baseline": _baseline(datamodule)}
+    finally:
+        if main_dir is not None:
+            module.trajectory_dir = main_dir
+    return out
+
+
 def _baseline(datamodule: Any) -> dict[str, dict[str, float]] | None:
     """Mean-pose errors of the datamodule's test sequences (None where it has no such split)."""
     names = ("root", "scene", "train_sequences", "test_sequences")
@@ -279,6 +310,8 @@ def run(cfg: DictConfig, overrides: Sequence[str] = (), mode: str = "train",
             results["test"] = _metrics(tested, "test")
             results["test_per_sequence"] = _per_sequence(tested, "test")
             results["baseline"] = _baseline(datamodule)
+            if cfg.get("extra_tests"):
+                results["extra_tests"] = _extra_tests(cfg, built, ckpt)
         results["status"] = "ok"
     except BaseException as exc:
         preempted = preempting_signal(exc)
