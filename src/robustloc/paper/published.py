@@ -15,23 +15,40 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-Scale = Literal["smoke", "paper"]
-SCALES: tuple[Scale, ...] = ("smoke", "paper")
+Scale = Literal["smoke", "cpu", "paper"]
+#: ``smoke``: a few steps, proves the machinery runs; ``cpu``: the CPU evidence scale (procedural
+#: synthetic scenes, fixed steps, seeds); ``paper``: the paper's settings on the real data.
+SCALES: tuple[Scale, ...] = ("smoke", "cpu", "paper")
+
+#: Seeds of every cell at the scales that repeat runs (``seed`` becomes a sweep dimension there);
+#: the ablation sweeps (Tables 4 and 5) take the first :data:`ABLATION_SEEDS` of them.
+SEEDS: dict[Scale, tuple[str, ...]] = {"smoke": (), "cpu": ("0", "1", "2"), "paper": ()}
+ABLATION_SEEDS = 2
 
 #: Paper scene -> Hydra data config name, per scale. The smoke-scale names are synthetic
 #: stand-ins, all different so that no two cells of the tables are one experiment (the split
 #: variants ``synth_robotcar_within``, ``synth_loop_a/_b`` and the perturbed scenes are configs in
 #: ``experiments/data``; the sweep configs under ``experiments/sweep/smoke`` use the same names).
-SCENES: dict[str, dict[Scale, str]] = {
-    "loop_cross": {"paper": "robotcar_loop_cross_day", "smoke": "synth_robotcar"},
-    "loop_within": {"paper": "robotcar_loop_within_day", "smoke": "synth_robotcar_within"},
-    "full": {"paper": "robotcar_full", "smoke": "synth_loop"},
-    "business_campus": {"paper": "4seasons_business_campus", "smoke": "synth_loop_a"},
-    "neighborhood": {"paper": "4seasons_neighborhood", "smoke": "synth_loop_b"},
-    "old_town": {"paper": "4seasons_old_town", "smoke": "synth_loop_hard"},
-    "perturbed_medium": {"paper": "robotcar_perturbed_medium", "smoke": "synth_robotcar_medium"},
-    "perturbed_hard": {"paper": "robotcar_perturbed_hard", "smoke": "synth_robotcar_hard"},
+#: The cpu scale uses the smoke scale's stand-ins, rendered larger and longer.
+_STANDINS: dict[str, tuple[str, str]] = {
+    "loop_cross": ("robotcar_loop_cross_day", "synth_robotcar"),
+    "loop_within": ("robotcar_loop_within_day", "synth_robotcar_within"),
+    "full": ("robotcar_full", "synth_loop"),
+    "business_campus": ("4seasons_business_campus", "synth_loop_a"),
+    "neighborhood": ("4seasons_neighborhood", "synth_loop_b"),
+    "old_town": ("4seasons_old_town", "synth_loop_hard"),
+    "perturbed_medium": ("robotcar_perturbed_medium", "synth_robotcar_medium"),
+    "perturbed_hard": ("robotcar_perturbed_hard", "synth_robotcar_hard"),
 }
+SCENES: dict[str, dict[Scale, str]] = {
+    scene: {"paper": paper, "smoke": standin, "cpu": standin}
+    for scene, (paper, standin) in _STANDINS.items()
+}
+
+#: At the cpu scale each network of Loop (cross-day) is trained once, in the ``perturbed`` sweep,
+#: and tested on the clean test traversals and on their perturbed copies (the training app's
+#: ``extra_tests``, named by the perturbed data config); smoke and paper train a run per column.
+LOOP_SWEEP: dict[Scale, str] = {"smoke": "robotcar", "cpu": "perturbed", "paper": "robotcar"}
 
 #: Scene names as the paper writes them.
 SCENE_TITLES: dict[str, str] = {
@@ -68,10 +85,16 @@ class RunCell:
     sweep: str | Mapping[str, str]
     select: Mapping[str, Mapping[str, str]]
     metric: Metric
+    test: Mapping[str, str] | None = None
 
     def sweep_at(self, scale: Scale) -> str:
         """The sweep that holds this cell at ``scale``."""
         return self.sweep if isinstance(self.sweep, str) else self.sweep[scale]
+
+    def test_at(self, scale: Scale) -> str | None:
+        """The extra test set (``results.json``'s ``extra_tests`` key) that holds this cell at
+        ``scale``, or None for the run's own test."""
+        return (self.test or {}).get(scale)
 
 
 @dataclass(frozen=True)
@@ -158,6 +181,67 @@ def _mean_median(sweep: str, selects: Sequence[Mapping[str, Mapping[str, str]]])
     )
 
 
+#: Where each column of Tables 1-3 comes from: (sweep per scale, paper scene of the trained data
+#: per scale, extra test set per scale).
+_Column = tuple[Mapping[str, str], Mapping[str, str], Mapping[str, str]]
+
+
+def _column(sweep: str, scene: str) -> _Column:
+    return ({sc: sweep for sc in SCALES}, {sc: scene for sc in SCALES}, {})
+
+
+def _perturbed_column(scene: str, sweep: str = "perturbed") -> _Column:
+    """A Table 3 column: trained on the perturbed scene's config at smoke and paper scale; at
+    cpu trained on the clean Loop (cross-day) traversals and tested on the perturbed copies."""
+    return ({sc: sweep for sc in SCALES},
+            {"smoke": scene, "paper": scene, "cpu": "loop_cross"},
+            {"cpu": SCENES[scene]["cpu"]})
+
+
+_LOOP_CROSS: _Column = (LOOP_SWEEP, {sc: "loop_cross" for sc in SCALES}, {})
+
+
+def _cells(columns: Sequence[_Column], model: Mapping[str, str] | None = None) -> tuple:
+    """Mean and median cells of each column, for RobustLoc (``model`` None) or a baseline
+    (``model``: the overrides that select it, e.g. ``{"model": "mapnet", "data.n_frames":
+    "3"}``; its runs live in the ``baselines`` sweep where RobustLoc's live in a table's)."""
+    out = []
+    for sweeps, scenes, tests in columns:
+        sweep = dict(sweeps)
+        if model is not None:
+            sweep = {sc: "baselines" if name in ("robotcar", "4seasons") else name
+                     for sc, name in sweep.items()}
+        select = {sc: {"data": SCENES[scenes[sc]][sc], **(model or {})} for sc in SCALES}
+        for metric in ("mean", "median"):
+            out.append(RunCell(sweep, select, metric, dict(tests) or None))
+    return tuple(out)
+
+
+#: The baselines trained here, by the row label the paper gives them: the overrides that select
+#: each (``conf/model/<name>.yaml``; single-frame networks on 1-frame windows, the windowed ones
+#: on 3-frame windows as in MapNet's paper). LsG has no implementation here (docs/baselines.md).
+BASELINES: dict[str, dict[str, str]] = {
+    "GeoPoseNet": {"model": "geoposenet", "data.n_frames": "1"},
+    "MapNet": {"model": "mapnet", "data.n_frames": "3"},
+    "GNNMapNet": {"model": "gnnmapnet", "data.n_frames": "3"},
+    "AtLoc": {"model": "atloc", "data.n_frames": "1"},
+    "AtLoc+": {"model": "atloc_plus", "data.n_frames": "3"},
+    "IRPNet": {"model": "irpnet", "data.n_frames": "1"},
+    "CoordiNet": {"model": "coordinet", "data.n_frames": "1"},
+}
+
+
+def _baseline_row(label: str, columns: Sequence[_Column], *paper: str) -> Row:
+    return Row(label, paper, ours=_cells(columns, BASELINES[label]),
+               ours_label=f"{label} (this code)")
+
+
+_T1 = (_LOOP_CROSS, _column("robotcar", "loop_within"), _column("robotcar", "full"))
+_T2 = (_column("4seasons", "business_campus"), _column("4seasons", "neighborhood"),
+      _column("4seasons", "old_town"))
+_T3 = (_perturbed_column("perturbed_medium"), _perturbed_column("perturbed_hard"),
+      _perturbed_column("perturbed_hard", "perturbed_noisy"))
+
 OURS_LABEL = "RobustLoc (this code)"
 _MEAN_MEDIAN = ("Mean", "Median") * 3
 
@@ -186,25 +270,27 @@ ROBOTCAR = PaperTable(
         Section(
             group="CPR Only",
             rows=(
-                Row("GeoPoseNet", ("27.05 / 18.54", "6.34 / 2.06", "-", "-", "125.6 / 27.1",
-                                   "107.6 / 22.5")),
-                Row("MapNet", ("9.30 / 3.71", "5.35 / 1.61", "-", "-", "41.4 / 12.5",
-                               "17.94 / 6.68")),
+                _baseline_row("GeoPoseNet", _T1,
+                              "27.05 / 18.54", "6.34 / 2.06", "-",
+                              "-", "125.6 / 27.1", "107.6 / 22.5"),
+                _baseline_row("MapNet", _T1,
+                              "9.30 / 3.71", "5.35 / 1.61", "-",
+                              "-", "41.4 / 12.5", "17.94 / 6.68"),
                 Row("LsG", ("9.08 / 3.43", "-", "-", "-", "31.65 / 4.51", "-")),
-                Row("AtLoc", ("8.74 / 4.63", "5.37 / 2.12", "-", "-", "29.6 / 12.4",
-                              "11.1 / 5.28")),
-                Row("AtLoc+", ("7.53 / 3.61", "4.06 / 1.98", "-", "-", "21.0 / 6.15",
-                               "6.40 / 1.50")),
-                Row("CoordiNet", ("-", "-", "4.06 / 1.44", "2.42 / 0.88", "14.96 / 5.74",
-                                  "3.55 / 1.14")),
+                _baseline_row("AtLoc", _T1,
+                              "8.74 / 4.63", "5.37 / 2.12", "-",
+                              "-", "29.6 / 12.4", "11.1 / 5.28"),
+                _baseline_row("AtLoc+", _T1,
+                              "7.53 / 3.61", "4.06 / 1.98", "-",
+                              "-", "21.0 / 6.15", "6.40 / 1.50"),
+                _baseline_row("CoordiNet", _T1,
+                              "-", "-", "4.06 / 1.44",
+                              "2.42 / 0.88", "14.96 / 5.74", "3.55 / 1.14"),
                 Row(
                     "RobustLoc (ours)",
                     ("4.68 / 2.67", "3.70 / 1.50", "2.49 / 1.40", "1.97 / 0.84", "9.37 / 2.47",
                      "5.93 / 1.06"),
-                    ours=_mean_median(
-                        "robotcar",
-                        [_scene("loop_cross"), _scene("loop_within"), _scene("full")],
-                    ),
+                    ours=_cells(_T1),
                     ours_label=OURS_LABEL,
                 ),
             ),
@@ -227,28 +313,32 @@ FOURSEASONS = PaperTable(
     sections=(
         Section(
             rows=(
-                Row("GeoPoseNet", ("11.04 / 5.78", "5.93 / 2.03", "2.87 / 1.30", "1.92 / 0.88",
-                                   "64.81 / 6.67", "15.03 / 1.57")),
-                Row("MapNet", ("10.35 / 3.78", "5.66 / 1.83", "2.81 / 1.05", "1.89 / 0.92",
-                               "46.56 / 7.14", "16.52 / 2.12")),
-                Row("GNNMapNet", ("7.69 / 4.34", "5.52 / 2.16", "3.02 / 2.92", "2.14 / 1.45",
-                                  "41.54 / 7.30", "19.23 / 3.26")),
-                Row("AtLoc", ("11.53 / 4.84", "5.81 / 1.50", "2.80 / 1.16", "1.83 / 0.93",
-                              "84.17 / 7.81", "17.10 / 1.73")),
-                Row("AtLoc+", ("13.70 / 6.41", "5.58 / 1.94", "2.33 / 1.39", "1.61 / 0.88",
-                               "68.40 / 5.51", "14.52 / 1.69")),
-                Row("IRPNet", ("10.95 / 5.38", "5.91 / 1.82", "3.17 / 2.85", "1.98 / 0.90",
-                               "55.86 / 6.97", "17.33 / 3.11")),
-                Row("CoordiNet", ("11.52 / 3.44", "6.44 / 1.38", "1.72 / 0.86", "1.37 / 0.69",
-                                  "43.68 / 3.58", "11.83 / 1.36")),
+                _baseline_row("GeoPoseNet", _T2,
+                              "11.04 / 5.78", "5.93 / 2.03", "2.87 / 1.30",
+                              "1.92 / 0.88", "64.81 / 6.67", "15.03 / 1.57"),
+                _baseline_row("MapNet", _T2,
+                              "10.35 / 3.78", "5.66 / 1.83", "2.81 / 1.05",
+                              "1.89 / 0.92", "46.56 / 7.14", "16.52 / 2.12"),
+                _baseline_row("GNNMapNet", _T2,
+                              "7.69 / 4.34", "5.52 / 2.16", "3.02 / 2.92",
+                              "2.14 / 1.45", "41.54 / 7.30", "19.23 / 3.26"),
+                _baseline_row("AtLoc", _T2,
+                              "11.53 / 4.84", "5.81 / 1.50", "2.80 / 1.16",
+                              "1.83 / 0.93", "84.17 / 7.81", "17.10 / 1.73"),
+                _baseline_row("AtLoc+", _T2,
+                              "13.70 / 6.41", "5.58 / 1.94", "2.33 / 1.39",
+                              "1.61 / 0.88", "68.40 / 5.51", "14.52 / 1.69"),
+                _baseline_row("IRPNet", _T2,
+                              "10.95 / 5.38", "5.91 / 1.82", "3.17 / 2.85",
+                              "1.98 / 0.90", "55.86 / 6.97", "17.33 / 3.11"),
+                _baseline_row("CoordiNet", _T2,
+                              "11.52 / 3.44", "6.44 / 1.38", "1.72 / 0.86",
+                              "1.37 / 0.69", "43.68 / 3.58", "11.83 / 1.36"),
                 Row(
                     "RobustLoc (ours)",
                     ("4.28 / 2.04", "2.55 / 1.50", "1.36 / 0.83", "1.00 / 0.65", "21.65 / 2.41",
                      "5.52 / 1.05"),
-                    ours=_mean_median(
-                        "4seasons",
-                        [_scene("business_campus"), _scene("neighborhood"), _scene("old_town")],
-                    ),
+                    ours=_cells(_T2),
                     ours_label=OURS_LABEL,
                 ),
             )
@@ -270,27 +360,32 @@ PERTURBED = PaperTable(
     sections=(
         Section(
             rows=(
-                Row("GeoPoseNet", ("20.47 / 8.76", "8.70 / 2.30", "41.71 / 17.63", "14.02 / 3.13",
-                                   "24.03 / 11.14", "7.14 / 1.70")),
-                Row("MapNet", ("17.93 / 7.01", "6.89 / 2.00", "49.36 / 20.01", "18.37 / 2.58",
-                               "21.22 / 8.38", "6.38 / 1.97")),
-                Row("GNNMapNet", ("16.17 / 7.24", "8.02 / 2.35", "73.97 / 35.57",
-                                  "61.47 / 19.73", "14.55 / 7.62", "6.69 / 1.57")),
-                Row("AtLoc", ("19.92 / 7.25", "7.26 / 1.74", "52.56 / 23.46", "15.01 / 3.17",
-                              "23.48 / 11.43", "7.42 / 2.38")),
-                Row("AtLoc+", ("17.68 / 7.48", "6.19 / 1.80", "37.92 / 18.65", "12.17 / 2.93",
-                               "22.61 / 11.23", "6.21 / 1.83")),
-                Row("IRPNet", ("16.35 / 7.56", "8.71 / 2.28", "45.72 / 21.84", "17.99 / 3.50",
-                               "24.73 / 11.20", "6.73 / 1.82")),
-                Row("CoordiNet", ("17.67 / 6.66", "7.63 / 1.79", "44.11 / 16.42", "17.21 / 2.70",
-                                  "24.06 / 12.27", "6.25 / 1.61")),
+                _baseline_row("GeoPoseNet", _T3,
+                              "20.47 / 8.76", "8.70 / 2.30", "41.71 / 17.63",
+                              "14.02 / 3.13", "24.03 / 11.14", "7.14 / 1.70"),
+                _baseline_row("MapNet", _T3,
+                              "17.93 / 7.01", "6.89 / 2.00", "49.36 / 20.01",
+                              "18.37 / 2.58", "21.22 / 8.38", "6.38 / 1.97"),
+                _baseline_row("GNNMapNet", _T3,
+                              "16.17 / 7.24", "8.02 / 2.35", "73.97 / 35.57",
+                              "61.47 / 19.73", "14.55 / 7.62", "6.69 / 1.57"),
+                _baseline_row("AtLoc", _T3,
+                              "19.92 / 7.25", "7.26 / 1.74", "52.56 / 23.46",
+                              "15.01 / 3.17", "23.48 / 11.43", "7.42 / 2.38"),
+                _baseline_row("AtLoc+", _T3,
+                              "17.68 / 7.48", "6.19 / 1.80", "37.92 / 18.65",
+                              "12.17 / 2.93", "22.61 / 11.23", "6.21 / 1.83"),
+                _baseline_row("IRPNet", _T3,
+                              "16.35 / 7.56", "8.71 / 2.28", "45.72 / 21.84",
+                              "17.99 / 3.50", "24.73 / 11.20", "6.73 / 1.82"),
+                _baseline_row("CoordiNet", _T3,
+                              "17.67 / 6.66", "7.63 / 1.79", "44.11 / 16.42",
+                              "17.21 / 2.70", "24.06 / 12.27", "6.25 / 1.61"),
                 Row(
                     "RobustLoc (ours)",
                     ("8.12 / 3.83", "5.34 / 1.53", "27.75 / 9.70", "11.59 / 2.64", "10.06 / 4.95",
                      "5.18 / 1.43"),
-                    ours=_mean_median("perturbed",
-                                      [_scene("perturbed_medium"), _scene("perturbed_hard")])
-                    + _mean_median("perturbed_noisy", [_scene("perturbed_hard")]),
+                    ours=_cells(_T3),
                     ours_label=OURS_LABEL,
                 ),
             )
@@ -304,7 +399,7 @@ def _ablation(select: Mapping[str, Mapping[str, str]], sweep: str = "ablation") 
 
 
 #: The paper's model on Loop (cross-day) is one configuration wherever it appears.
-_FULL_MODEL = (RunCell("robotcar", _scene("loop_cross"), "mean"),)
+_FULL_MODEL = (RunCell(LOOP_SWEEP, _scene("loop_cross"), "mean"),)
 
 ABLATION = PaperTable(
     key="ablation",
@@ -397,13 +492,13 @@ GRAPH_ROTATION = PaperTable(
 FRAME_COUNTS = (3, 5, 7, 9, 11)
 #: Frames per window in every table but Table 6, per scale: the paper's Loop (cross-day) result
 #: (4.68 m) is the 9-frame column of its Table 6; the smoke scale uses 3 (a third of the cost).
-TABLE_FRAMES: dict[Scale, int] = {"paper": 9, "smoke": 3}
+TABLE_FRAMES: dict[Scale, int] = {"paper": 9, "smoke": 3, "cpu": 3}
 
 
 def _frames_cell(n: int) -> RunCell:
     """Table 6's error at ``n`` frames: Table 1's Loop (cross-day) run at the scale whose other
     tables use ``n`` frames, else the frames sweep's run."""
-    sweep = {sc: "robotcar" if n == TABLE_FRAMES[sc] else "frames" for sc in SCALES}
+    sweep = {sc: LOOP_SWEEP[sc] if n == TABLE_FRAMES[sc] else "frames" for sc in SCALES}
     select = {sc: {"data": SCENES["loop_cross"][sc]} if n == TABLE_FRAMES[sc]
               else {"data.n_frames": str(n)} for sc in SCALES}
     return RunCell(sweep, select, "t_mean")

@@ -1,0 +1,71 @@
+# @package _global_
+# CPU evidence scale of the paper-table sweeps: numbers that mean something on a laptop CPU.
+# Procedural synthetic scenes only (robustloc.paper.reproduce renders them into $CPU_DATA_ROOT,
+# default data/cpu, needing no file from outside the repository), 64 px, ResNet18 from scratch,
+# RobustLoc at the demo's widths, a fixed number of steps (no wall-time cap: the same seed gives
+# the same numbers however loaded the machine is) and seeds as a sweep dimension
+# (robustloc.paper.published.SEEDS). Included by every experiments/sweep/cpu/<table>.yaml; see
+# docs/tables.md.
+defaults:
+  - override /trainer: cpu
+  - override /progress_bar: none
+  - override /logger: csv
+  - override /scheduler: cosine
+
+data_root: ${oc.env:CPU_DATA_ROOT,data/cpu}
+
+# Every network's trunk (model=robustloc or a baseline); RobustLoc's own widths apart.
+model:
+  backbone: resnet18
+  weights: none
+
+robustloc_width:
+  heads: 4
+  vector_blocks: 1
+  decoder_hidden: 64
+
+optimizer:
+  lr: 2.0e-3
+
+scheduler:
+  T_max: ${trainer.max_steps}
+
+module:
+  scheduler_interval: step
+
+data:
+  image_size: 64
+  n_frames: 3
+  batch_size: 16
+  eval_batch_size: 32
+  # One process per job: the sweep runs jobs side by side instead (hydra/launcher=joblib).
+  num_workers: 0
+  persistent_workers: false
+
+trainer:
+  max_steps: 300
+  max_epochs: -1
+  # Validate (and keep the best checkpoint) every 75 steps, across epoch boundaries.
+  check_val_every_n_epoch: null
+  val_check_interval: 75
+  limit_val_batches: null
+  limit_test_batches: null
+  num_sanity_val_steps: 0
+  log_every_n_steps: 20
+
+callbacks:
+  # The sweep keeps each cell's results.json; one weights-only best checkpoint (for the test, the
+  # robustness curves and retrieval), no resumable last.ckpt: an unfinished cell runs again.
+  model_checkpoint:
+    save_weights_only: true
+  last_checkpoint: null
+
+hydra:
+  sweep:
+    # <SWEEPS_DIR>/<scale>/<sweep>/<overrides>: one deterministic folder per table cell and seed.
+    dir: ${oc.env:SWEEPS_DIR,sweeps}/${hydra.runtime.choices.sweep}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [sweep]

@@ -1,0 +1,14 @@
+# @package _global_
+# CPU scale, paper Table 4 (tab:ablation study), module rows and multi-layer concatenation, on Loop
+# (cross-day). '+ multi-level decoding' (= the full model) is the perturbed sweep's RobustLoc
+# run.
+#   robustloc-train -m --config-dir experiments +sweep=cpu/ablation
+# (python -m robustloc.paper.reproduce --scale cpu runs every sweep, only the missing cells.)
+defaults:
+  - /scale: cpu
+  - override /data: synth_robotcar
+
+hydra:
+  sweeper:
+    params:
+      ablation: base,plus_feature_graph,plus_vector_graph,plus_diffusion,plus_branched_decoder,multi_layer_concat
