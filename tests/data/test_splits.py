@@ -70,3 +70,27 @@ def test_no_training_window_holds_a_validation_frame_and_each_is_one_windows_cen
     for name, frame in val:
         assert not any((name, frame + d) in train for d in range(-dm.guard, dm.guard + 1))
     assert dm.guard == 5
+
+
+def test_traversals_of_one_route_hold_out_different_stretches(tiny_root):
+    """Two traversals of about the same length: with their blocks at the same fractions (the
+    former default) the same stretch of road is missing from both; staggered phases keep every
+    frame index in some traversal's training frames."""
+    def training(phase: float) -> set[int]:
+        fit, _ = carve_validation(24, 0.25, "interleaved", 3, 1, phase=phase)
+        return {f for r in fit for f in r}
+
+    aligned = training(0.5) | training(0.5)
+    assert aligned != set(range(24))
+    assert training(0.25) | training(0.75) == set(range(24))
+    dm = PoseDataModule(str(tiny_root), "synth_loop", ["train_a", "train_b"], ["test_a"],
+                        n_frames=3, skip=1, image_size=32, batch_size=4, num_workers=0,
+                        val_fraction=0.25, val_block=3, frame_store=False)
+    dm.setup()
+    held = {}
+    for i in range(len(dm.val_dataset)):
+        s, frames = dm.val_dataset.window(i)
+        held.setdefault(dm.val_dataset.sequence_names[s], set()).add(int(frames[1]))
+    assert held["train_a"] and held["train_b"] and not held["train_a"] & held["train_b"]
+    with pytest.raises(ValueError, match="validation phase"):
+        carve_validation(24, 0.25, phase=1.0)
