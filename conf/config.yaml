@@ -39,7 +39,7 @@ ckpt_path: null
 test: true
 # train and eval: also test on these sets, name -> data keys to replace (the same test
 # traversals perturbed: {hard: {scene: robotcar_loop_hard}}); results.json's extra_tests.
-extra_tests: {}
+extra_tests: null
 
 # RobustLoc's widths (conf/model/robustloc.yaml reads them), kept outside the model node so that
 # a scale preset can shrink RobustLoc and leave the baselines' nodes alone.

@@ -24,6 +24,7 @@ from robustloc.metrics import METRICS, OUTDOOR_THRESHOLDS, recall_key
 from robustloc.training.configs import CONFIG_DIR
 from robustloc.training.mean_pose import mean_pose_errors
 from robustloc.training.run import run
+from tests.helpers import train_tiny_run
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -260,3 +261,21 @@ def test_bad_input_is_one_line_and_exit_status_2(tmp_path, mode):
     [line] = [x for x in done.stderr.splitlines() if "error:" in x]
     assert line.startswith(f"robustloc-{'train' if mode == 'train' else 'eval'}: error: ")
     assert str(missing) in line or "absent.ckpt" in line
+
+
+def test_extra_tests_score_the_best_checkpoint_on_each_set(tiny_root, tmp_path):
+    """An extra test set with the run's own test traversals gives the run's own test errors
+    exactly (same checkpoint, same frames), in results.json and in its own trajectory folder."""
+    run_dir = train_tiny_run(tiny_root, tmp_path / "run",
+                             "extra_tests={again: {scene: synth_loop}}")
+    results = json.loads((run_dir / "results.json").read_text())
+    again = results["extra_tests"]["again"]
+    assert again["test"] == pytest.approx(results["test"], rel=1e-6)
+    assert set(again["test_per_sequence"]) == set(results["test_per_sequence"])
+    assert sorted(p.name for p in (run_dir / "trajectories" / "again").glob("*.tum")) == sorted(
+        p.name for p in (run_dir / "trajectories").glob("*.tum"))
+
+
+def test_an_extra_test_naming_no_data_key_is_one_line(tiny_root, tmp_path):
+    with pytest.raises(ValueError, match=r"extra_tests\.bad: colour not a key of data"):
+        train_tiny_run(tiny_root, tmp_path / "run", "extra_tests={bad: {colour: red}}")

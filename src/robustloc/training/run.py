@@ -211,12 +211,6 @@ def _extra_tests(cfg: DictConfig, built: Built, ckpt: str | None) -> dict[str, d
     main_dir = getattr(module, "trajectory_dir", None)
     try:
         for name, changes in cfg.extra_tests.items():
-            if not isinstance(changes, DictConfig):
-                raise ValueError(f"extra_tests.{name}: expected a mapping of data keys to "
-                                 f"replace (e.g. {{scene: ...}}), got {changes!r}")
-            unknown = sorted(set(changes) - set(cfg.data))
-            if unknown:
-                raise ValueError(f"extra_tests.{name}: {', '.join(unknown)} not a key of data")
             data = OmegaConf.merge(cfg.data, changes)
             datamodule = instantiate_node(data)
             if main_dir is not None:
@@ -229,6 +223,18 @@ def _extra_tests(cfg: DictConfig, built: Built, ckpt: str | None) -> dict[str, d
         if main_dir is not None:
             module.trajectory_dir = main_dir
     return out
+
+
+def check_extra_tests(cfg: DictConfig) -> None:
+    """Raise a one-line error, before any training, for an ``extra_tests`` entry that is not a
+    mapping of existing data keys."""
+    for name, changes in (cfg.get("extra_tests") or {}).items():
+        if not isinstance(changes, DictConfig):
+            raise ValueError(f"extra_tests.{name}: expected a mapping of data keys to replace "
+                             f"(e.g. {{scene: ...}}), got {changes!r}")
+        unknown = sorted(set(changes) - set(cfg.data))
+        if unknown:
+            raise ValueError(f"extra_tests.{name}: {', '.join(unknown)} not a key of data")
 
 
 def _baseline(datamodule: Any) -> dict[str, dict[str, float]] | None:
@@ -275,6 +281,7 @@ def run(cfg: DictConfig, overrides: Sequence[str] = (), mode: str = "train",
             raise ValueError("robustloc-eval needs ckpt_path=<path of a .ckpt file>")
         if cfg.get("ckpt_path"):
             check_checkpoint(cfg.ckpt_path)
+        check_extra_tests(cfg)
         if mode == "eval":
             cfg, saved = with_training_config(cfg, overrides, cfg.ckpt_path)
             results["training_config"] = str(saved) if saved else None
