@@ -8,20 +8,21 @@
 # The network and loss are the authors' released code (model=robustloc_reference,
 # loss=robustloc_reference), which produced the paper's published numbers; model=robustloc
 # loss=robustloc train the paper's equations instead (docs/models.md).
+# (The loss follows the model: conf/loss/<model>.yaml, so model=<baseline> trains its own.)
 defaults:
   - override /model: robustloc_reference
-  - override /loss: robustloc_reference
   - override /trainer: gpu
   - override /optimizer: adam
   - override /progress_bar: tqdm
 
+# Every network's trunk; RobustLoc's widths and times (8 heads, t0=0, t1=1, t2=2) are the
+# defaults of robustloc_width and conf/model/robustloc.yaml.
 model:
   backbone: resnet34
   weights: imagenet
+
+robustloc_width:
   heads: 8
-  t0: 0.0
-  t1: 1.0
-  t2: 2.0
 
 data:
   n_frames: 9
