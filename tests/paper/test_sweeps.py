@@ -35,7 +35,8 @@ def sweep_file(scale: str, sweep: str) -> Path:
 
 def sweep_params(scale: str, sweep: str) -> dict[str, list[str]]:
     cfg = yaml.safe_load(sweep_file(scale, sweep).read_text())
-    return {k: str(v).split(",") for k, v in cfg["hydra"]["sweeper"]["params"].items()}
+    params = (((cfg.get("hydra") or {}).get("sweeper") or {}).get("params")) or {}
+    return {k: str(v).split(",") for k, v in params.items()}
 
 
 def compose_sweep(scale: str, sweep: str, extra: list[str] | None = None):
@@ -53,11 +54,45 @@ def compose_sweep(scale: str, sweep: str, extra: list[str] | None = None):
 @pytest.mark.parametrize("scale", SCALES)
 @pytest.mark.parametrize("sweep", SWEEPS)
 def test_sweep_params_are_exactly_the_cells_the_tables_read(scale, sweep):
+    """A sweep config's own product of values is RobustLoc's runs of that sweep (every seed
+    included); the baselines' runs (a network with its window size) are launched per group."""
     params = sweep_params(scale, sweep)
-    assert set(params) == set(published.sweep_keys(sweep, scale))
+    assert set(params) <= set(published.sweep_keys(sweep, scale))
     jobs = [dict(zip(params, combo, strict=True)) for combo in itertools.product(*params.values())]
-    cells = published.sweep_cells(sweep, scale)
-    assert sorted(map(sorted, map(dict.items, jobs))) == sorted(map(sorted, map(dict.items, cells)))
+    runs = published.sweep_runs(sweep, scale)
+    own = [r for r in runs if "model" not in r]
+    if not own:
+        assert not params
+    else:
+        assert sorted(map(sorted, map(dict.items, jobs))) == sorted(map(sorted, map(dict.items,
+                                                                                     own)))
+    launched = [dict(zip(g, combo, strict=True)) for g in reproduce.launch_groups(runs)
+                for combo in itertools.product(*g.values())]
+    assert sorted(map(sorted, map(dict.items, launched))) == sorted(map(sorted, map(dict.items,
+                                                                                     runs)))
+
+
+@pytest.mark.parametrize("scale", SCALES)
+@pytest.mark.parametrize("label", sorted(published.BASELINES))
+def test_every_baseline_composes_at_every_scale_with_the_scales_trunk(scale, label):
+    select = published.BASELINES[label]
+    cfg = compose_sweep(scale, "baselines", [f"{k}={v}" for k, v in select.items()])
+    assert cfg.hydra.runtime.choices["model"] == select["model"]
+    assert cfg.data.n_frames == int(select["data.n_frames"])
+    assert "heads" not in cfg.model  # RobustLoc's widths stay out of the baselines' nodes
+    assert cfg.model.backbone == ("resnet34" if scale == "paper" else "resnet18")
+
+
+def test_cpu_scale_is_procedural_64px_resnet18_fixed_steps_and_seeds():
+    cfg = compose_sweep("cpu", "perturbed")
+    assert (cfg.data.image_size, cfg.model.backbone, cfg.model.weights) == (64, "resnet18", "none")
+    assert cfg.trainer.max_steps > 0 and cfg.trainer.get("max_time") is None
+    assert cfg.data_root.endswith("data/cpu") and cfg.data.n_frames == published.TABLE_FRAMES["cpu"]
+    assert set(cfg.extra_tests) == {"synth_robotcar_medium", "synth_robotcar_hard"}
+    assert sweep_params("cpu", "perturbed")["seed"] == list(published.SEEDS["cpu"]) == ["0", "1",
+                                                                                         "2"]
+    assert sweep_params("cpu", "ablation")["seed"] == ["0", "1"]
+    assert cfg.hydra.sweep.dir.endswith("/cpu/perturbed")
 
 
 @pytest.mark.parametrize("scale", SCALES)
@@ -128,13 +163,33 @@ def test_pending_cells_skip_finished_runs_and_retry_failed_ones(tmp_path):
         {"data.n_frames": n} for n in ("5", "7", "9", "11")]
 
 
+def test_pending_cells_at_the_cpu_scale_are_one_run_per_cell_and_seed(tmp_path):
+    sweeps = tmp_path / "cpu"
+    write_run(sweeps, "graph", {"graph": "grid", "seed": "0"}, scale="cpu", test=errors(1.0, 1.0))
+    write_run(sweeps, "graph", {"graph": "grid", "seed": "1"}, scale="cpu", status="failed")
+    results = SweepResults(sweeps, "cpu")
+    assert reproduce.pending_cells("graph", "cpu", results) == [
+        {"graph": "grid", "seed": "1"}, {"graph": "grid", "seed": "2"},
+        {"graph": "self_cross", "seed": "0"}, {"graph": "self_cross", "seed": "1"},
+        {"graph": "self_cross", "seed": "2"}]
+
+
 def test_launch_groups_cover_exactly_the_pending_cells():
     assert reproduce.launch_groups([]) == []
     assert reproduce.launch_groups([{"g": "a"}, {"g": "b"}]) == [{"g": ["a", "b"]}]
     product = [{"a": x, "b": y} for x in "12" for y in "xy"]
     assert reproduce.launch_groups(product) == [{"a": ["1", "2"], "b": ["x", "y"]}]
-    ragged = product[:3]
-    assert reproduce.launch_groups(ragged) == [{"a": [c["a"]], "b": [c["b"]]} for c in ragged]
+    ragged = product[:3]  # 1x 1y 2x: split on a, then each part is a product
+    assert reproduce.launch_groups(ragged) == [{"a": ["1"], "b": ["x", "y"]},
+                                               {"a": ["2"], "b": ["x"]}]
+    # A network with its window size, three seeds each, and RobustLoc's runs without a model key.
+    mixed = [{"model": m, "n": n, "seed": s} for m, n in (("p", "1"), ("a", "1"), ("m", "3"))
+             for s in "01"] + [{"seed": s} for s in "01"]
+    assert reproduce.launch_groups(mixed) == [
+        {"model": ["p", "a"], "n": ["1"], "seed": ["0", "1"]},
+        {"model": ["m"], "n": ["3"], "seed": ["0", "1"]},
+        {"seed": ["0", "1"]},
+    ]
 
 
 def test_scale_defaults_to_paper_only_when_real_data_is_given():
@@ -142,7 +197,7 @@ def test_scale_defaults_to_paper_only_when_real_data_is_given():
     assert reproduce.choose_scale(None, {"DATA_ROOT": "/data"})[0] == "paper"
     assert reproduce.choose_scale(None, {"DATA_ROOT": "/data", "SCALE": "smoke"})[0] == "smoke"
     assert reproduce.choose_scale("paper", {"SCALE": "smoke"})[0] == "paper"
-    with pytest.raises(ValueError, match="SCALE='huge': expected one of smoke, paper"):
+    with pytest.raises(ValueError, match="SCALE='huge': expected one of smoke, cpu, paper"):
         reproduce.choose_scale(None, {"SCALE": "huge"})
 
 

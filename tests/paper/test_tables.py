@@ -125,13 +125,21 @@ def test_robotcar_keeps_the_baselines_and_adds_our_row_after_the_papers(tmp_path
     md = to_markdown(fill(TABLES["robotcar"], SweepResults(sweeps, "smoke"))).splitlines()
     i = md.index("|  | RobustLoc (ours) | 4.68 / 2.67 | 3.70 / 1.50 | 2.49 / 1.40 | 1.97 / 0.84 "
                  "| 9.37 / 2.47 | 5.93 / 1.06 |")
-    assert md[i + 1] == ("|  | RobustLoc (this code) [smoke] | 1.23 / 3.21 | 0.50 / 1.00 | n/a [1] "
-                         "| n/a [1] | n/a [2] | n/a [2] |")
+    ours = re.fullmatch(r"\|  \| RobustLoc \(this code\) \[smoke\] \| 1\.23 / 3\.21 "
+                        r"\| 0\.50 / 1\.00 \| n/a \[(\d+)\] \| n/a \[\1\] "
+                        r"\| n/a \[(\d+)\] \| n/a \[\2\] \|", md[i + 1])
+    assert ours, md[i + 1]
     assert "| + Extra Data | GNNMapNet + post. | 7.96 / 2.56 | - | - | - | 17.35 / 3.47 | - |" in md
     assert "|  | MapNet+ | 8.17 / 2.62 | - | - | - | 30.3 / 7.8 |  |" in md
-    assert ("- [1] not run: no run of sweep smoke/robotcar with data=synth_robotcar_within in "
-            "robotcar/") in md
-    assert "- [2] run failed: OOM (robotcar/data=synth_loop)" in md
+    assert (f"- [{ours[1]}] not run: no run of sweep smoke/robotcar with "
+            "data=synth_robotcar_within in robotcar/") in md
+    assert f"- [{ours[2]}] run failed: OOM (robotcar/data=synth_loop)" in md
+    # Each baseline with a network here has a row of ours right after the paper's; LsG has none.
+    g = md.index("| CPR Only | GeoPoseNet | 27.05 / 18.54 | 6.34 / 2.06 | - | - | 125.6 / 27.1 "
+                 "| 107.6 / 22.5 |")
+    assert md[g + 1].startswith("|  | GeoPoseNet (this code) [smoke] | n/a [")
+    lsg = next(k for k, line in enumerate(md) if line.startswith("|  | LsG |"))
+    assert not md[lsg + 1].startswith("|  | LsG (this code)")
 
 
 def test_latex_is_booktabs_with_escaped_reasons_and_numbered_notes(tmp_path):
@@ -161,7 +169,10 @@ def test_wide_tables_use_table_star_and_a_multirow_group_column(tmp_path):
     assert "\\begin{table*}[!htp]\\footnotesize" in tex and tex.rstrip().endswith("\\end{table*}")
     assert "\\begin{tabular}{llcccccc}" in tex
     assert "\\multirow{5}{*}{+ Extra Data} & GNNMapNet + post. & 7.96 / 2.56" in tex
-    assert "\\multirow{8}{*}{CPR Only} & GeoPoseNet" in tex
+    cpr = next(s for s in TABLES["robotcar"].sections if s.group == "CPR Only")
+    rows = len(cpr.rows) + sum(r.ours is not None for r in cpr.rows)
+    assert rows == 13  # 7 published rows, ours after each of the 6 networks trained here
+    assert f"\\multirow{{{rows}}}{{*}}{{CPR Only}} & GeoPoseNet" in tex
     assert "smoke" not in tex
 
 
@@ -196,7 +207,9 @@ def test_reader_takes_overrides_from_results_json_without_a_hydra_folder(tmp_pat
         "status": "ok", "error": None, "overrides": ["data=synth_loop", "+sweep=smoke/robotcar"],
         "val": {}, "test": errors(2.0, 1.0, 1.5, 0.5), "best_ckpt": None}))
     results = SweepResults(tmp_path, "smoke")
-    cell = TABLES["robotcar"].cells[5]  # Full, median
+    ours = next(r for s in TABLES["robotcar"].sections for r in s.rows
+                if r.label == "RobustLoc (ours)")
+    cell = ours.ours[5]  # Full, median
     assert results.value(cell) == "1.50 / 0.50"
 
 

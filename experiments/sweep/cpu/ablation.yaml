@@ -12,3 +12,4 @@ hydra:
   sweeper:
     params:
       ablation: base,plus_feature_graph,plus_vector_graph,plus_diffusion,plus_branched_decoder,multi_layer_concat
+      seed: 0,1

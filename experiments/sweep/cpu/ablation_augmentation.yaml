@@ -11,3 +11,4 @@ hydra:
   sweeper:
     params:
       augmentation: less
+      seed: 0,1

@@ -13,3 +13,4 @@ hydra:
   sweeper:
     params:
       data.n_frames: 5,7,9,11
+      seed: 0,1,2

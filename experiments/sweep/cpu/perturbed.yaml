@@ -2,7 +2,8 @@
 # CPU scale, paper Table 3 (tab:noisy robotcar) and the networks of Table 1's Loop (cross-day):
 # each network trained once on the clean synth_robotcar traversals, tested on the clean test
 # traversals and on their Medium and Hard copies (robustloc-prepare perturb presets).
-#   robustloc-train -m --config-dir experiments +sweep=cpu/perturbed model=robustloc seed=0,1,2
+#   robustloc-train -m --config-dir experiments +sweep=cpu/perturbed                (RobustLoc)
+#   robustloc-train -m --config-dir experiments +sweep=cpu/perturbed model=mapnet data.n_frames=3
 # (python -m robustloc.paper.reproduce --scale cpu runs every sweep, only the missing cells.)
 defaults:
   - /scale: cpu
@@ -13,3 +14,9 @@ extra_tests:
     scene: synth_robotcar_medium
   synth_robotcar_hard:
     scene: synth_robotcar_hard
+
+hydra:
+  sweeper:
+    params:
+      data: synth_robotcar
+      seed: 0,1,2

@@ -11,3 +11,9 @@ defaults:
 extra_tests:
   synth_robotcar_hard:
     scene: synth_robotcar_hard
+
+hydra:
+  sweeper:
+    params:
+      data: synth_robotcar
+      seed: 0,1,2

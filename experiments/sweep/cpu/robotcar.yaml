@@ -10,3 +10,4 @@ hydra:
   sweeper:
     params:
       data: synth_robotcar_within,synth_loop
+      seed: 0,1,2

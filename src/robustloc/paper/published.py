@@ -21,7 +21,7 @@ Scale = Literal["smoke", "cpu", "paper"]
 SCALES: tuple[Scale, ...] = ("smoke", "cpu", "paper")
 
 #: Seeds of every cell at the scales that repeat runs (``seed`` becomes a sweep dimension there);
-#: the ablation sweeps (Tables 4 and 5) take the first :data:`ABLATION_SEEDS` of them.
+#: the ablation sweeps of Table 4 (``ablation*``) take the first :data:`ABLATION_SEEDS` of them.
 SEEDS: dict[Scale, tuple[str, ...]] = {"smoke": (), "cpu": ("0", "1", "2"), "paper": ()}
 ABLATION_SEEDS = 2
 
@@ -544,15 +544,22 @@ SWEEP_SCENES: dict[str, str] = {
 }
 
 
+def seeds_of(sweep: str, scale: Scale) -> tuple[str, ...]:
+    """The seeds each cell of ``sweep`` runs with at ``scale`` (none: one run, default seed)."""
+    seeds = SEEDS[scale]
+    return seeds[:ABLATION_SEEDS] if sweep.startswith("ablation") else seeds
+
+
 def sweep_keys(sweep: str, scale: Scale) -> frozenset[str]:
-    """The override keys that identify a run of ``sweep`` (all keys its cells select on)."""
+    """The override keys that identify a run of ``sweep`` (all keys its cells select on, and
+    ``seed`` where runs repeat)."""
     return frozenset(
         k
         for t in TABLES.values()
         for c in t.cells
         if isinstance(c, RunCell) and c.sweep_at(scale) == sweep
         for k in c.select[scale]
-    )
+    ) | ({"seed"} if seeds_of(sweep, scale) else set())
 
 
 def sweep_cells(sweep: str, scale: Scale) -> list[dict[str, str]]:
@@ -564,6 +571,14 @@ def sweep_cells(sweep: str, scale: Scale) -> list[dict[str, str]]:
                     and dict(c.select[scale]) not in seen):
                 seen.append(dict(c.select[scale]))
     return seen
+
+
+def sweep_runs(sweep: str, scale: Scale) -> list[dict[str, str]]:
+    """The runs of ``sweep`` at ``scale``: each cell of :func:`sweep_cells` once per seed of
+    :func:`seeds_of` (with ``seed`` among its overrides), or once where runs do not repeat."""
+    seeds = seeds_of(sweep, scale)
+    cells = sweep_cells(sweep, scale)
+    return [{**c, "seed": s} for c in cells for s in seeds] if seeds else cells
 
 
 def sweep_names() -> list[str]:

@@ -1,20 +1,26 @@
 """Filling a paper table with our numbers and writing it as Markdown and LaTeX.
 
 A cell without a finished run is written as ``n/a [k]`` with the reason in note ``[k]``; the rest
-of the table is still written.
+of the table is still written. At scales that repeat runs over seeds (``cpu``) a cell is ``mean ±
+std`` over the seeds, each table is followed by the paired differences of the comparisons the
+paper makes (:mod:`robustloc.paper.compare`), and ``cells.json`` holds every cell's per-seed
+values.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from robustloc.atomic import atomic_write
+from robustloc.paper.compare import paired
 from robustloc.paper.published import (
     OURS_LABEL,
     SCENE_TITLES,
     SCENES,
+    SEEDS,
     SWEEP_SCENES,
     TABLES,
     BenchCell,
@@ -23,8 +29,9 @@ from robustloc.paper.published import (
     Row,
     RunCell,
     Scale,
+    seeds_of,
 )
-from robustloc.paper.sweeps import SweepResults
+from robustloc.paper.sweeps import Missing, SweepResults
 
 
 @dataclass
@@ -52,6 +59,8 @@ class FilledTable:
     blocks: list[Block]
     notes: list[str] = field(default_factory=list)
     remarks: list[str] = field(default_factory=list)
+    #: Paired differences over seeds: (comparison label, one text per value column).
+    comparisons: list[tuple[str, list[str]]] = field(default_factory=list)
 
     @property
     def has_group_column(self) -> bool:
@@ -71,11 +80,18 @@ SMOKE_WARNING = ("Synthetic smoke-scale numbers, not a reproduction: the 'this c
                   "come from tiny models trained for a few steps on synthetic stand-in scenes. "
                   "They show that the sweep machinery runs end to end and are not comparable with "
                   "the paper's numbers.")
+CPU_WARNING = ("CPU evidence scale, not a reproduction: the 'this code' numbers come from small "
+               "networks (ResNet18 from scratch, 64 px) trained for a fixed few hundred steps on "
+               "procedural synthetic stand-in scenes, as mean ± std over seeds. They test whether "
+               "the paper's orderings hold in miniature (see the paired differences); their "
+               "magnitudes are not comparable with the paper's.")
+#: The banner of each scale whose numbers are not the paper's experiment.
+SCALE_WARNINGS: dict[str, str] = {"smoke": SMOKE_WARNING, "cpu": CPU_WARNING}
 
 
 def _ours_label(row: Row, scale: Scale) -> str:
     label = row.ours_label or OURS_LABEL
-    return f"{label} [smoke]" if scale == "smoke" else label
+    return f"{label} [{scale}]" if scale in SCALE_WARNINGS else label
 
 
 def fill(table: PaperTable, results: SweepResults) -> FilledTable:
@@ -93,7 +109,7 @@ def fill(table: PaperTable, results: SweepResults) -> FilledTable:
         return f"{MISSING} [{notes.index(value.reason) + 1}]"
 
     scale = results.scale
-    ours_name = "this code [smoke]" if scale == "smoke" else "this code"
+    ours_name = f"this code [{scale}]" if scale in SCALE_WARNINGS else "this code"
     if table.ours_as == "column":
         header = [
             [(c, 2) for c in table.columns],
@@ -127,22 +143,94 @@ def fill(table: PaperTable, results: SweepResults) -> FilledTable:
             command = bench.get("command", "command not recorded")
             remarks.append("Speed of this code: iterations (one window, batch 1) per second of "
                            f"benchmarks/bench_network.py on {device} ({command}).")
-    if scale == "smoke":
-        remarks.insert(0, SMOKE_WARNING)
-        remarks.append(_standin_remark(table))
-    return FilledTable(table, scale, header, flat, blocks, notes, remarks)
+    if scale in SCALE_WARNINGS:
+        remarks.insert(0, SCALE_WARNINGS[scale])
+        remarks.append(_standin_remark(table, scale))
+    comparisons: list[tuple[str, list[str]]] = []
+    if any(seeds_of(c.sweep_at(scale), scale) for c in table.cells if isinstance(c, RunCell)):
+        comparisons = _comparisons(table, results)
+        remarks.append("Paired differences: per comparison the paper makes and per number, the "
+                       "mean ± std over seeds of (row - reference), and whether the paper's "
+                       "ordering holds, is reversed or is within noise (paired t-test, 5 %; "
+                       "robustloc.paper.compare).")
+    return FilledTable(table, scale, header, flat, blocks, notes, remarks, comparisons)
 
 
-def _standin_remark(table: PaperTable) -> str:
+def comparison_pairs(table: PaperTable) -> list[tuple[Row, Row]]:
+    """The comparisons the paper makes in ``table``, as (row, reference) pairs with our cells:
+    RobustLoc's row against each other row of a comparison table (difference RobustLoc -
+    baseline), and each row against the row above it in a section of an ablation table."""
+    rows = [(s, r) for s in table.sections for r in s.rows if r.ours]
+    if table.key == "frames":
+        return []
+    if table.ours_as == "row":
+        ours = [r for _, r in rows if (r.ours_label or OURS_LABEL) == OURS_LABEL]
+        return [(ours[0], r) for _, r in rows if r is not ours[0]] if ours else []
+    pairs = []
+    for section in table.sections:
+        members = [r for r in section.rows if r.ours]
+        pairs += list(zip(members[1:], members[:-1], strict=True))
+    return pairs
+
+
+def _comparisons(table: PaperTable, results: SweepResults) -> list[tuple[str, list[str]]]:
+    out = []
+    for row, reference in comparison_pairs(table):
+        cells = []
+        for k, (cell, ref) in enumerate(zip(row.ours or (), reference.ours or (), strict=True)):
+            if not isinstance(cell, RunCell) or not isinstance(ref, RunCell):
+                cells.append("")
+                continue
+            a, b = results.seed_numbers(cell), results.seed_numbers(ref)
+            if isinstance(a, Missing) or isinstance(b, Missing):
+                cells.append(MISSING)
+                continue
+            diffs = paired(a, b, row.paper[k], reference.paper[k])
+            cells.append(" / ".join(d.text() for d in diffs) if diffs else MISSING)
+        out.append((f"{row.label} − {reference.label}", cells))
+    return out
+
+
+def cell_values(tables: Sequence[FilledTable], results: SweepResults) -> dict:
+    """Every cell of ours in ``tables`` with its per-seed numbers (``cells.json``)."""
+    out: dict = {"scale": results.scale, "tables": {}}
+    for filled in tables:
+        table, entries = filled.table, []
+        for section in table.sections:
+            for row in section.rows:
+                for k, cell in enumerate(row.ours or ()):
+                    if not isinstance(cell, RunCell):
+                        continue
+                    got = results.seed_numbers(cell)
+                    entries.append({
+                        "row": row.label, "column": filled.flat_header[k // 2]
+                        if table.ours_as == "column" else filled.flat_header[k],
+                        "paper": row.paper[k], "metric": cell.metric,
+                        "sweep": cell.sweep_at(results.scale),
+                        "select": dict(cell.select[results.scale]),
+                        "test": cell.test_at(results.scale),
+                        "seeds": None if isinstance(got, Missing) else
+                        {s: list(v) for s, v in got.items()},
+                        "missing": got.reason if isinstance(got, Missing) else None,
+                    })
+        out["tables"][table.key] = {
+            "cells": entries,
+            "comparisons": [{"comparison": label, "cells": cells}
+                            for label, cells in filled.comparisons],
+        }
+    return out
+
+
+def _standin_remark(table: PaperTable, scale: Scale) -> str:
     scenes: list[str] = []
     for cell in table.cells:
         if isinstance(cell, RunCell):
-            data = cell.select["smoke"].get("data")
-            name = next((s for s, v in SCENES.items() if v["smoke"] == data), None) if data else (
-                SWEEP_SCENES.get(cell.sweep_at("smoke")))
+            data = cell.select[scale].get("data")
+            name = next((s for s, v in SCENES.items() if v[scale] == data), None) if data else (
+                SWEEP_SCENES.get(cell.sweep_at(scale)))
             if name and name not in scenes:
                 scenes.append(name)
-    pairs = ", ".join(f"{SCENE_TITLES[s]} → {SCENES[s]['smoke']}" for s in scenes)
+    pairs = ", ".join(f"{SCENE_TITLES[s]} → {SCENES[s][scale]}" for s in scenes)
     return f"Synthetic stand-ins (paper scene → data config): {pairs}."
 
 
@@ -159,8 +247,8 @@ def to_markdown(filled: FilledTable) -> str:
     """The table as GitHub Markdown: a heading, the table, then notes."""
     lead = [""] if filled.has_group_column else []
     out = [f"### {_caption(filled)}", ""]
-    if filled.scale == "smoke":
-        out += [f"> **{SMOKE_WARNING.split(':')[0]}.**", ""]
+    if filled.scale in SCALE_WARNINGS:
+        out += [f"> **{SCALE_WARNINGS[filled.scale].split(':')[0]}.**", ""]
     head = lead + [filled.table.stub] + filled.flat_header
     out.append("| " + " | ".join(_md_escape(h) for h in head) + " |")
     out.append("|" + "|".join("---" for _ in head) + "|")
@@ -172,6 +260,14 @@ def to_markdown(filled: FilledTable) -> str:
             cells = ([block.group if i == 0 else ""] if lead else []) + row
             out.append("| " + " | ".join(_md_escape(c) for c in cells) + " |")
     out.append("")
+    if filled.comparisons:
+        columns = filled.flat_header if filled.table.ours_as == "row" else filled.table.columns
+        head = ["Paired difference (this code)", *columns]
+        out.append("| " + " | ".join(_md_escape(h) for h in head) + " |")
+        out.append("|" + "|".join("---" for _ in head) + "|")
+        for label, cells in filled.comparisons:
+            out.append("| " + " | ".join(_md_escape(c) for c in [label, *cells]) + " |")
+        out.append("")
     for remark in filled.remarks:
         out.append(f"- {remark}")
     for k, note in enumerate(filled.notes, 1):
@@ -270,13 +366,15 @@ def write_tables(
         tex_all.append(tex)
     atomic_write(out / "tables.md", "\n".join(md_all))
     atomic_write(out / "tables.tex", "\n".join(tex_all))
+    if SEEDS[scale]:
+        atomic_write(out / "cells.json", json.dumps(cell_values(filled, results), indent=1) + "\n")
     return filled
 
 
 def _index_heading(scale: Scale) -> str:
-    if scale == "smoke":
-        return ("# RobustLoc tables: smoke scale\n\n"
-                f"> **{SMOKE_WARNING}**\n")
+    if scale in SCALE_WARNINGS:
+        return (f"# RobustLoc tables: {scale} scale\n\n"
+                f"> **{SCALE_WARNINGS[scale]}**\n")
     return "# RobustLoc tables: paper scale\n\nThe paper's numbers beside this code's.\n"
 
 

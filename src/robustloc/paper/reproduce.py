@@ -2,15 +2,16 @@
 
 ``make reproduce-tables`` calls it (through ``scripts/reproduce_tables.sh``).
 
-1. Data. ``smoke``: render the synthetic scenes (cached; the first ``SMOKE_MAX_FRAMES`` frames of
-   each traversal at ``SMOKE_RENDER_SIZE`` px) and the perturbed copies of
+1. Data. ``smoke`` and ``cpu``: render the synthetic scenes (cached; see
+   :func:`prepare_synthetic_data` for each scale's size and length) and the perturbed copies of
    ``synth_robotcar``'s test traversals; ``paper``: check that ``$DATA_ROOT`` holds every scene the
    sweeps read and name the ``robustloc-prepare`` command for each one that is missing.
 2. Sweeps. For each sweep config ``experiments/sweep/<scale>/<name>.yaml``, the cells that the
    tables read and that have no finished (``status: ok``) run yet are launched as Hydra multiruns
    of the training app (``python -m robustloc.training.train -m --config-dir experiments
-   +sweep=<scale>/<name> <key>=<v1>,<v2>``); a finished cell is never trained again, a failed one is
-   tried again. Runs land in ``$SWEEPS_DIR/<scale>/<name>/<override_dirname>``.
+   +sweep=<scale>/<name> <key>=<v1>,<v2>``, with ``seed=0,1,2`` at the cpu scale); a finished
+   cell is never trained again, a failed or unfinished one is tried again. Runs land in
+   ``$SWEEPS_DIR/<scale>/<name>/<override_dirname>``.
 3. Speed. The forward timing of ``benchmarks/bench_network.py`` on this machine, written to
    ``$SWEEPS_DIR/<scale>/frames/benchmark.json`` (kept once it succeeded; ``--bench`` re-measures).
 4. Tables. :func:`robustloc.paper.render.write_tables` into ``--out`` (default ``tables/<scale>``).
@@ -22,8 +23,8 @@ when it is not.
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
+import math
 import os
 import shlex
 import shutil
@@ -57,6 +58,20 @@ SMOKE_RENDER_SIZE = 48
 #: Frames rendered per smoke traversal (its first ~50 m): small enough that every validation and
 #: test window is scored in seconds.
 SMOKE_MAX_FRAMES = 160
+#: The cpu scale's scenes: 64 px (experiments/scale/cpu.yaml), the first ~300 m of each training
+#: traversal and ~250 m of each test traversal, so that the test road lies inside the trained
+#: stretch (pose regression does not extrapolate), drawn procedurally (no file from elsewhere).
+CPU_RENDER_SIZE = 64
+CPU_TRAIN_FRAMES = 1000
+CPU_TEST_FRAMES = 850
+
+
+#: Where each scale's data lies: (environment variable, default).
+DATA_ROOTS: dict[Scale, tuple[str, str]] = {
+    "smoke": ("SMOKE_DATA_ROOT", "data/smoke"),
+    "cpu": ("CPU_DATA_ROOT", "data/cpu"),
+    "paper": ("DATA_ROOT", "data"),
+}
 
 
 def choose_scale(arg: str | None, env: Mapping[str, str]) -> tuple[Scale, str]:
@@ -107,18 +122,27 @@ def missing_sequences(root: Path, names: Sequence[str]) -> list[tuple[str, Path]
     return out
 
 
-def prepare_smoke_data(root: Path) -> None:
-    """Render the synthetic scenes (cached) and perturb ``synth_robotcar``'s test traversals."""
+def prepare_synthetic_data(root: Path, scale: Scale) -> None:
+    """Render the synthetic scenes of ``scale`` (cached) and perturb ``synth_robotcar``'s test
+    traversals: 48 px and 160 frames a traversal at smoke scale, :data:`CPU_RENDER_SIZE` px and
+    :data:`CPU_TRAIN_FRAMES` / :data:`CPU_TEST_FRAMES` procedural frames at cpu scale."""
     from robustloc.data.layout import META_FILE
     from robustloc.data.prepare.perturb import perturb_scene
     from robustloc.data.synthetic import generate_scene
+    from robustloc.data.synthetic.scenes import SPLITS
 
     for scene in SMOKE_SCENES:
         print(f"[data] {scene} -> {root / scene}", flush=True)
-        # The smoke root is ours alone: a scene rendered by another generator version or with
+        # The scale's root is ours alone: a scene rendered by another generator version or with
         # other settings is rendered again (a matching one stays cached).
-        generate_scene(root, scene, image_size=SMOKE_RENDER_SIZE, max_frames=SMOKE_MAX_FRAMES,
-                       overwrite=True)
+        if scale == "smoke":
+            generate_scene(root, scene, image_size=SMOKE_RENDER_SIZE,
+                           max_frames=SMOKE_MAX_FRAMES, overwrite=True)
+            continue
+        train, test = SPLITS[scene]
+        for sequences, frames in ((train, CPU_TRAIN_FRAMES), (test, CPU_TEST_FRAMES)):
+            generate_scene(root, scene, image_size=CPU_RENDER_SIZE, sequences=list(sequences),
+                           max_frames=frames, overwrite=True, procedural=True)
     for scene, (source, preset) in SMOKE_PERTURBED.items():
         test = [str(s) for s in data_config(scene)["test_sequences"]]
         for seq in test:
@@ -151,26 +175,47 @@ def check_paper_data(root: Path) -> list[str]:
 
 
 def pending_cells(sweep: str, scale: Scale, results: SweepResults) -> list[dict[str, str]]:
-    """The cells of ``sweep`` that have no finished run yet."""
+    """The runs of ``sweep`` (a cell's overrides, with ``seed`` where runs repeat) that have not
+    finished yet."""
     out = []
-    for select in published.sweep_cells(sweep, scale):
-        run = results.find(RunCell(sweep, {scale: select}, "mean"))
+    for job in published.sweep_runs(sweep, scale):
+        select = {k: v for k, v in job.items() if k != "seed"}
+        run = results.find(RunCell(sweep, {scale: select}, "mean"), job.get("seed"))
         if not (isinstance(run, RunRecord) and run.status == "ok" and run.test):
-            out.append(select)
+            out.append(job)
     return out
 
 
+def _is_product(cells: Sequence[Mapping[str, str]], keys: Sequence[str]) -> bool:
+    values = [list(dict.fromkeys(c[k] for c in cells)) for k in keys]
+    combos = {tuple(c[k] for k in keys) for c in cells}
+    return len(combos) == len(cells) == math.prod(len(v) for v in values)
+
+
 def launch_groups(cells: Sequence[Mapping[str, str]]) -> list[dict[str, list[str]]]:
-    """Multirun sweeps covering exactly ``cells``: one sweep (``key -> values``) when the cells are
-    a full product of their values, else one single-cell sweep per cell."""
-    if not cells:
-        return []
-    keys = sorted(cells[0])
-    values = {k: list(dict.fromkeys(c[k] for c in cells)) for k in keys}
-    product = {tuple(combo) for combo in itertools.product(*(values[k] for k in keys))}
-    if product == {tuple(c[k] for k in keys) for c in cells} and len(product) == len(cells):
-        return [values]
-    return [{k: [c[k]] for k in keys} for c in cells]
+    """Multirun sweeps (``key -> values``) covering exactly ``cells``, few and large: cells with
+    the same keys form one sweep when they are a full product of their values; otherwise they
+    are split by the values of one key (the one with the fewest) and each part is grouped
+    again, down to single cells."""
+    by_keys: dict[tuple[str, ...], list[Mapping[str, str]]] = {}
+    for cell in cells:
+        by_keys.setdefault(tuple(sorted(cell)), []).append(cell)
+    groups: list[dict[str, list[str]]] = []
+    for keys, members in by_keys.items():
+        groups += _product_groups(members, keys)
+    return groups
+
+
+def _product_groups(cells: Sequence[Mapping[str, str]], keys: Sequence[str]
+                    ) -> list[dict[str, list[str]]]:
+    if _is_product(cells, keys):
+        return [{k: list(dict.fromkeys(c[k] for c in cells)) for k in keys}]
+    counts = {k: len({c[k] for c in cells}) for k in keys}
+    split = min((k for k in keys if counts[k] > 1), key=lambda k: counts[k])
+    out: list[dict[str, list[str]]] = []
+    for value in dict.fromkeys(c[split] for c in cells):
+        out += _product_groups([c for c in cells if c[split] == value], keys)
+    return out
 
 
 def sweep_command(scale: Scale, sweep: str, group: Mapping[str, Sequence[str]],
@@ -231,7 +276,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "speed benchmark, and write the tables beside the paper's numbers.",
     )
     parser.add_argument("--scale", choices=SCALES, default=None,
-                        help="smoke (synthetic, minutes on a CPU) or paper (real data, GPUs); "
+                        help="smoke (synthetic, minutes on a CPU), cpu (synthetic evidence with "
+                        "seeds, hours on a CPU) or paper (real data, GPUs); "
                         "default: $SCALE, else paper if $DATA_ROOT is set, else smoke")
     parser.add_argument("--sweeps-dir", type=Path,
                         default=Path(os.environ.get("SWEEPS_DIR", "sweeps")),
@@ -244,10 +290,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--launcher", default="basic",
                         help="Hydra launcher: basic (default), joblib, submitit_slurm, slurm_gpu")
     parser.add_argument("--bench-device", default=None,
-                        help="device of the speed benchmark (default: cpu at smoke, cuda at paper)")
+                        help="device of the speed benchmark (default: cuda at paper, else cpu)")
     parser.add_argument("--bench", action="store_true", help="re-measure the speed even if done")
     parser.add_argument("--bench-repeats", type=int, default=None,
-                        help="timed calls per frame count (default: 3 at smoke, 20 at paper)")
+                        help="timed calls per frame count (default: 20 at paper, else 3)")
     parser.add_argument("--no-data", action="store_true", help="skip the data step")
     parser.add_argument("--dry-run", action="store_true",
                         help="print what would run (data check, commands) and run nothing")
@@ -260,24 +306,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(str(exc))
     sweeps = args.sweeps_dir / scale
     out = args.out or Path("tables") / scale
-    data_root = Path(os.environ.get("SMOKE_DATA_ROOT", "data/smoke") if scale == "smoke"
-                     else os.environ.get("DATA_ROOT", "data"))
+    data_root = Path(os.environ.get(*DATA_ROOTS[scale]))
     print(f"robustloc.paper.reproduce: scale {scale} ({why}); data {data_root}; runs {sweeps}; "
           f"tables {out}", flush=True)
-    if scale == "smoke":
-        print(f"NOTE: {render.SMOKE_WARNING}", flush=True)
+    if scale in render.SCALE_WARNINGS:
+        print(f"NOTE: {render.SCALE_WARNINGS[scale]}", flush=True)
     start = time.monotonic()
 
     if not args.no_data:
-        if scale == "smoke" and not args.dry_run:
-            prepare_smoke_data(data_root)
+        if scale != "paper" and not args.dry_run:
+            prepare_synthetic_data(data_root, scale)
         elif scale == "paper":
             for line in check_paper_data(data_root):
                 print(f"[data] missing: {line}", flush=True)
 
     env = {**os.environ, "SWEEPS_DIR": str(args.sweeps_dir)}
-    if scale == "smoke":
-        env["SMOKE_DATA_ROOT"] = str(data_root)
+    if scale != "paper":
+        env[DATA_ROOTS[scale][0]] = str(data_root)
     results = SweepResults(sweeps, scale)
     for sweep in args.only or published.sweep_names():
         todo = pending_cells(sweep, scale, results)
@@ -302,8 +347,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.dry_run:
         print(f"[speed] would write {bench_file}", flush=True)
     elif args.bench or not isinstance(bench, dict):
-        device = args.bench_device or ("cpu" if scale == "smoke" else "cuda")
-        repeats = args.bench_repeats or (3 if scale == "smoke" else 20)
+        device = args.bench_device or ("cuda" if scale == "paper" else "cpu")
+        repeats = args.bench_repeats or (20 if scale == "paper" else 3)
         record = run_benchmark(bench_file, device, repeats)
         print(f"[speed] {record['status']}: {record['error'] or bench_file}", flush=True)
 

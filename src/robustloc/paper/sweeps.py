@@ -12,20 +12,29 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+import statistics
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
-from robustloc.paper.published import METRIC_KEYS, BenchCell, Cell, RunCell, Scale, sweep_keys
+from robustloc.paper.published import (
+    METRIC_KEYS,
+    BenchCell,
+    Cell,
+    RunCell,
+    Scale,
+    seeds_of,
+    sweep_keys,
+)
 
 
 @dataclass(frozen=True)
 class RunRecord:
     """One Hydra run folder: its overrides (``key -> value``, ``+``/``++`` dropped), outcome
-    (``ok``, ``failed``, ``unfinished``: no ``results.json``, ``unreadable``), error text and the
-    test metrics of ``results.json``."""
+    (``ok``, ``failed``, ``unfinished``: no ``results.json``, ``unreadable``), error text, the
+    test metrics of ``results.json`` and those of its ``extra_tests`` (name -> metrics)."""
 
     run_dir: Path
     overrides: dict[str, str]
@@ -33,6 +42,14 @@ class RunRecord:
     error: str | None
     test: dict[str, float] | None
     mtime: float
+    extra: dict[str, dict[str, float]] | None = None
+
+    def metrics(self, test: str | None) -> dict[str, float] | None:
+        """The test metrics of the run's own test (``test`` None) or of an extra test set."""
+        if test is None:
+            return self.test
+        entry = (self.extra or {}).get(test)
+        return entry if isinstance(entry, Mapping) else None
 
 
 def parse_override(text: str) -> tuple[str, str]:
@@ -60,7 +77,7 @@ def read_run(run_dir: Path) -> RunRecord:
     """Read one run folder (never raises on a broken run: it becomes ``unreadable``)."""
     results_path = run_dir / "results.json"
     results: dict | None = None
-    status, error, test = "unfinished", "no results.json", None
+    status, error, test, extra = "unfinished", "no results.json", None, None
     mtime = (run_dir / ".hydra").stat().st_mtime if (run_dir / ".hydra").exists() else 0.0
     if results_path.is_file():
         mtime = results_path.stat().st_mtime
@@ -75,13 +92,15 @@ def read_run(run_dir: Path) -> RunRecord:
             status = str(results.get("status"))
             error = results.get("error")
             test = results.get("test")
+            extra = {str(name): entry.get("test") for name, entry in
+                     (results.get("extra_tests") or {}).items() if isinstance(entry, Mapping)}
             if status not in ("ok", "failed"):
                 status, error = "unreadable", f"results.json status {status!r} is not ok/failed"
     try:
         overrides = _read_overrides(run_dir, results)
     except (ValueError, yaml.YAMLError) as exc:
         return RunRecord(run_dir, {}, "unreadable", str(exc).splitlines()[0], None, mtime)
-    return RunRecord(run_dir, overrides, status, error, test, mtime)
+    return RunRecord(run_dir, overrides, status, error, test, mtime, extra)
 
 
 def read_runs(sweep_dir: Path) -> list[RunRecord]:
@@ -131,12 +150,15 @@ class SweepResults:
         except ValueError:
             return str(path)
 
-    def find(self, cell: RunCell) -> RunRecord | Missing:
-        """The run that holds ``cell``: the newest ``ok`` run matching it, else the newest other."""
+    def find(self, cell: RunCell, seed: str | None = None) -> RunRecord | Missing:
+        """The run that holds ``cell`` (with ``seed`` at the scales that repeat runs): the newest
+        ``ok`` run matching it, else the newest other."""
         sweep = cell.sweep_at(self.scale)
         sweep_dir = self.root / sweep
         want = dict(cell.select[self.scale])
         keys = sweep_keys(sweep, self.scale)
+        if seed is not None:
+            want["seed"] = seed
         sweep_id = f"{self.scale}/{sweep}"
         if not sweep_dir.is_dir():
             return Missing(f"not run: {self._rel(sweep_dir)}/ does not exist "
@@ -153,11 +175,9 @@ class SweepResults:
         ok = [r for r in matches if r.status == "ok"]
         return max(ok or matches, key=lambda r: r.mtime)
 
-    def value(self, cell: Cell) -> str | Missing:
-        """The formatted value of ``cell``, or why it is missing."""
-        if isinstance(cell, BenchCell):
-            return self._bench(cell)
-        run = self.find(cell)
+    def numbers(self, cell: RunCell, seed: str | None = None) -> tuple[float, ...] | Missing:
+        """The test errors that ``cell`` shows (``METRIC_KEYS[cell.metric]``) from one run."""
+        run = self.find(cell, seed)
         if isinstance(run, Missing):
             return run
         where = self._rel(run.run_dir)
@@ -167,15 +187,49 @@ class SweepResults:
             return Missing(f"run did not finish: no results.json ({where})")
         if run.status != "ok":
             return Missing(f"run unreadable: {run.error} ({where})")
-        if not isinstance(run.test, Mapping):
-            return Missing(f"run has no test metrics ({where})")
-        numbers = []
+        test = cell.test_at(self.scale)
+        metrics = run.metrics(test)
+        if not isinstance(metrics, Mapping):
+            what = f"metrics of the extra test set {test}" if test else "test metrics"
+            return Missing(f"run has no {what} ({where})")
+        out = []
         for key in METRIC_KEYS[cell.metric]:
-            value = run.test.get(key)
+            value = metrics.get(key)
             if not isinstance(value, int | float):
                 return Missing(f"run has no test metric {key} ({where})")
-            numbers.append(_fmt(float(value)))
-        return " / ".join(numbers)
+            out.append(float(value))
+        return tuple(out)
+
+    def seed_numbers(self, cell: RunCell) -> dict[str, tuple[float, ...]] | Missing:
+        """``{seed: numbers}`` over the seeds of ``cell``'s sweep that finished (``{"": numbers}``
+        at scales that run each cell once); Missing (the first seed's reason) if none did."""
+        seeds = seeds_of(cell.sweep_at(self.scale), self.scale)
+        if not seeds:
+            got = self.numbers(cell)
+            return got if isinstance(got, Missing) else {"": got}
+        out: dict[str, tuple[float, ...]] = {}
+        first: Missing | None = None
+        for seed in seeds:
+            got = self.numbers(cell, seed)
+            if isinstance(got, Missing):
+                first = first or Missing(f"seed {seed}: {got.reason}")
+            else:
+                out[seed] = got
+        return out if out else first  # type: ignore[return-value]
+
+    def value(self, cell: Cell) -> str | Missing:
+        """The formatted value of ``cell`` (``mean ± std`` over seeds where runs repeat), or why
+        it is missing."""
+        if isinstance(cell, BenchCell):
+            return self._bench(cell)
+        got = self.seed_numbers(cell)
+        if isinstance(got, Missing):
+            return got
+        if list(got) == [""]:
+            return " / ".join(_fmt(v) for v in got[""])
+        text = " / ".join(mean_std(values) for values in zip(*got.values(), strict=True))
+        wanted = seeds_of(cell.sweep_at(self.scale), self.scale)
+        return text if len(got) == len(wanted) else f"{text} ({len(got)} of {len(wanted)} seeds)"
 
     def bench(self, sweep: str) -> dict | Missing:
         path = self.root / sweep / "benchmark.json"
@@ -205,5 +259,13 @@ class SweepResults:
 
 def _fmt(value: float) -> str:
     return f"{value:.2f}" if math.isfinite(value) else str(value)
+
+
+def mean_std(values: Sequence[float]) -> str:
+    """``"mean ± std"`` (sample standard deviation, n - 1) of the values, 2 decimals; one value
+    is written alone."""
+    if len(values) == 1:
+        return _fmt(values[0])
+    return f"{_fmt(statistics.mean(values))} ± {_fmt(statistics.stdev(values))}"
 
 

@@ -9,11 +9,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from robustloc.paper.published import SCALES, TABLES
-from robustloc.paper.render import SMOKE_WARNING, write_tables
+from robustloc.paper.render import SCALE_WARNINGS, write_tables
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``robustloc-tables --sweeps DIR --out DIR [--scale smoke|paper] [--table KEY ...]``."""
+    """``robustloc-tables --sweeps DIR --out DIR [--scale smoke|cpu|paper] [--table KEY ...]``."""
     parser = argparse.ArgumentParser(
         prog="robustloc-tables",
         description="Write the paper's tables (Markdown + LaTeX) with this code's numbers from "
@@ -37,8 +37,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         filled = write_tables(args.sweeps, args.out, args.scale, args.tables)
     except OSError as exc:
         parser.error(f"--out {args.out}: cannot write the tables ({exc.strerror or exc})")
-    if args.scale == "smoke":
-        print(f"NOTE: {SMOKE_WARNING}")
+    if args.scale in SCALE_WARNINGS:
+        print(f"NOTE: {SCALE_WARNINGS[args.scale]}")
     for f in filled:
         total = len(f.table.cells)
         print(f"Table {f.table.number} {f.table.key:<15} {f.filled}/{total} cells filled "
