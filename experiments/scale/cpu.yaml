@@ -2,15 +2,18 @@
 # CPU evidence scale of the paper-table sweeps: numbers that mean something on a laptop CPU.
 # Procedural synthetic scenes only (robustloc.paper.reproduce renders them into $CPU_DATA_ROOT,
 # default data/cpu, needing no file from outside the repository), 64 px, ResNet18 from scratch,
-# RobustLoc at the demo's widths, a fixed number of steps (no wall-time cap: the same seed gives
-# the same numbers however loaded the machine is) and seeds as a sweep dimension
-# (robustloc.paper.published.SEEDS). Included by every experiments/sweep/cpu/<table>.yaml; see
+# RobustLoc at the demo's widths, 'less' augmentation, a fixed number of steps (no wall-time
+# cap: the same seed gives the same numbers however loaded the machine is) and seeds as a sweep
+# dimension (robustloc.paper.published.SEEDS). Included by every experiments/sweep/cpu/<table>.yaml; see
 # docs/tables.md.
 defaults:
   - override /trainer: cpu
   - override /progress_bar: none
   - override /logger: csv
   - override /scheduler: cosine
+  # The paper's 'more' augmentation keeps a network trained from scratch for a few hundred steps
+  # at the mean pose; 'less' lets it learn (robustloc.paper.published.FULL_AUGMENTATION).
+  - override /augmentation: less
 
 data_root: ${oc.env:CPU_DATA_ROOT,data/cpu}
 
@@ -43,11 +46,11 @@ data:
   persistent_workers: false
 
 trainer:
-  max_steps: 300
+  max_steps: 400
   max_epochs: -1
-  # Validate (and keep the best checkpoint) every 75 steps, across epoch boundaries.
+  # Validate (and keep the best checkpoint) every 100 steps, across epoch boundaries.
   check_val_every_n_epoch: null
-  val_check_interval: 75
+  val_check_interval: 100
   limit_val_batches: null
   limit_test_batches: null
   num_sanity_val_steps: 0

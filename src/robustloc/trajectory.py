@@ -9,6 +9,7 @@ that the estimate and the ground truth associate one-to-one in evo.
 from __future__ import annotations
 
 import io
+import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -41,9 +42,26 @@ def rows_by_sequence(
     return out
 
 
-def format_tum(timestamps: np.ndarray, t: np.ndarray, q: np.ndarray) -> str:
-    """TUM text of ``N`` poses: ``timestamps`` (N,) integers, ``t`` (N, 3) metres, ``q`` (N, 4)
-    unit quaternions (w, x, y, z)."""
+def _stamp(value: int | float, seconds: float | None) -> str:
+    """A TUM time stamp in seconds: an integer count of ``seconds`` units, exactly where the unit
+    is a power of ten (microseconds, nanoseconds), else to the microsecond; as given where
+    ``seconds`` is None (frame numbers without a time)."""
+    if seconds is None:
+        return str(value)
+    digits = -math.log10(seconds)
+    if isinstance(value, int) and digits > 0 and abs(digits - round(digits)) < 1e-9:
+        places = round(digits)
+        sign, value = ("-", -value) if value < 0 else ("", value)
+        return f"{sign}{value // 10 ** places}.{value % 10 ** places:0{places}d}"
+    return f"{value * seconds:.6f}"
+
+
+def format_tum(timestamps: np.ndarray, t: np.ndarray, q: np.ndarray,
+               seconds: float | None = 1.0) -> str:
+    """TUM text of ``N`` poses: ``timestamps`` (N,) in units of ``seconds`` (1e-6: integer
+    microseconds, as the prepared layout stores them; 1.0: seconds; None: frame numbers, written
+    as they are), ``t`` (N, 3) metres, ``q`` (N, 4) unit quaternions (w, x, y, z). TUM's time
+    stamps are seconds."""
     timestamps = np.asarray(timestamps).reshape(-1)
     t = np.asarray(t, dtype=np.float64).reshape(-1, 3)
     q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
@@ -53,15 +71,15 @@ def format_tum(timestamps: np.ndarray, t: np.ndarray, q: np.ndarray) -> str:
     lines = []
     for ts, (x, y, z), (qw, qx, qy, qz) in zip(timestamps.tolist(), t, q, strict=True):
         numbers = " ".join(f"{v:.17g}" for v in (x, y, z, qx, qy, qz, qw))
-        lines.append(f"{ts} {numbers}")
+        lines.append(f"{_stamp(ts, seconds)} {numbers}")
     return "\n".join(lines) + "\n"
 
 
 def write_tum(path: str | os.PathLike, timestamps: np.ndarray, t: np.ndarray,
-              q: np.ndarray) -> Path:
+              q: np.ndarray, seconds: float | None = 1.0) -> Path:
     """Write a TUM trajectory file atomically (see :func:`format_tum`); returns ``path``."""
     path = Path(path)
-    atomic_write(path, format_tum(timestamps, t, q))
+    atomic_write(path, format_tum(timestamps, t, q, seconds))
     return path
 
 

@@ -88,7 +88,8 @@ def test_cpu_scale_is_procedural_64px_resnet18_fixed_steps_and_seeds():
     assert (cfg.data.image_size, cfg.model.backbone, cfg.model.weights) == (64, "resnet18", "none")
     assert cfg.trainer.max_steps > 0 and cfg.trainer.get("max_time") is None
     assert cfg.data_root.endswith("data/cpu") and cfg.data.n_frames == published.TABLE_FRAMES["cpu"]
-    assert set(cfg.extra_tests) == {"synth_robotcar_medium", "synth_robotcar_hard"}
+    assert set(cfg.extra_tests) == {"synth_loop_perturbed_medium", "synth_loop_perturbed_hard"}
+    assert cfg.augmentation.name == published.FULL_AUGMENTATION["cpu"] == "less"
     assert sweep_params("cpu", "perturbed")["seed"] == list(published.SEEDS["cpu"]) == ["0", "1",
                                                                                          "2"]
     assert sweep_params("cpu", "ablation")["seed"] == ["0", "1"]

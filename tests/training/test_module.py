@@ -65,8 +65,9 @@ def test_test_outputs_are_tum_files_that_evo_scores_like_the_module(tiny_root, t
         truth = read_sequence(tiny_root / "synth_loop" / name)
         gt = read_tum_trajectory_file(str(out / f"{name}.gt.tum"))
         est = read_tum_trajectory_file(str(out / f"{name}.pred.tum"))
-        # Every test frame is scored once, in order, at full float64 precision.
-        np.testing.assert_array_equal(gt.timestamps, truth.timestamps.astype(np.float64))
+        # Every test frame is scored once, in order, at full float64 precision; TUM time stamps
+        # are seconds (the prepared microseconds, written exactly).
+        np.testing.assert_array_equal(gt.timestamps, truth.timestamps / 1e6)
         np.testing.assert_array_equal(est.timestamps, gt.timestamps)
         np.testing.assert_allclose(gt.positions_xyz, truth.poses[:, :3, 3], rtol=0, atol=1e-9)
         q_xyzw = Rotation.from_matrix(truth.poses[:, :3, :3]).as_quat()

@@ -5,7 +5,7 @@
 # (python -m robustloc.paper.reproduce --scale cpu runs every sweep, only the missing cells.)
 defaults:
   - /scale: cpu
-  - override /data: synth_robotcar
+  - override /data: synth_loop
 
 hydra:
   sweeper:

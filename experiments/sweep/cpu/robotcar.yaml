@@ -9,5 +9,5 @@ defaults:
 hydra:
   sweeper:
     params:
-      data: synth_robotcar_within,synth_loop
+      data: synth_robotcar_within,synth_robotcar
       seed: 0,1,2

@@ -8,11 +8,18 @@ from torch.utils.data import Dataset
 
 from robustloc.data.framestore import FrameStore
 from robustloc.data.images import read_frame
-from robustloc.data.layout import PreparedSequence
+from robustloc.data.layout import PreparedSequence, seconds_per_timestamp
 from robustloc.data.poses import PoseStats
 from robustloc.data.transforms import FrameTransform
 from robustloc.data.windows import random_window_indices, window_indices
 from robustloc.geometry import RotationRepresentation
+
+
+def sequence_seconds(dataset: object) -> dict[str, float | None]:
+    """Seconds per timestamp unit of each sequence of a :class:`WindowDataset` (by name), from
+    their ``meta.json`` (:func:`~robustloc.data.layout.seconds_per_timestamp`)."""
+    return {seq.name: seconds_per_timestamp(getattr(seq, "meta", None) or {})
+            for seq in getattr(dataset, "sequences", []) or []}
 
 
 class WindowDataset(Dataset):

@@ -112,6 +112,24 @@ def image_path(seq_dir: str | os.PathLike, timestamp: int) -> Path:
     return Path(seq_dir) / IMAGES_DIR / f"{int(timestamp)}.png"
 
 
+#: ``meta.json`` key: seconds per timestamp unit (1e-6: microseconds, 1e-9: nanoseconds, 1/30: a
+#: frame number at 30 Hz; null: frame numbers of a dataset that gives no time).
+TIMESTAMP_SECONDS = "timestamp_seconds"
+#: The unit of sequences prepared before ``meta.json`` recorded it, by their ``source``; any
+#: other source without the key counts as microseconds (the RobotCar convention of the layout).
+_SOURCE_SECONDS = {"4seasons": 1e-9, "7scenes": 1 / 30, "cambridge": None}
+
+
+def seconds_per_timestamp(meta: dict) -> float | None:
+    """Seconds per unit of a prepared sequence's timestamps (see :data:`TIMESTAMP_SECONDS`), from
+    its ``meta.json``; None where the timestamps are frame numbers without a time."""
+    if TIMESTAMP_SECONDS in meta:
+        value = meta[TIMESTAMP_SECONDS]
+        return None if value is None else float(value)
+    source = meta.get("perturbed_from") if meta.get("source") == "perturb" else meta.get("source")
+    return _SOURCE_SECONDS.get(str(source), 1e-6)
+
+
 def write_sequence_meta(seq_dir: str | os.PathLike, meta: dict) -> None:
     """Write ``meta.json`` (atomically); call it after the images and ``poses.txt``."""
     missing = {"source", "image_size"} - set(meta)

@@ -32,9 +32,9 @@ from torch import nn
 
 from robustloc.data.poses import PoseStats
 from robustloc.data.transforms import FrameTransform
-from robustloc.inference.sources import iter_frames
+from robustloc.inference.sources import iter_frames, timestamp_seconds
 from robustloc.inference.streaming import WINDOWS, StreamingLocalizer
-from robustloc.trajectory import write_tum
+from robustloc.trajectory import format_tum, write_tum
 
 __all__ = ["LoadedModel", "find_run_config", "load_checkpoint", "main"]
 
@@ -185,6 +185,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--crop-size", type=_positive, help="centre crop (default: the run's)")
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--live", action="store_true", help="print each pose (TUM line) when emitted")
+    p.add_argument("--timestamp-seconds", type=float, default=None, metavar="S",
+                   help="seconds per unit of the image file names' numbers (1e-6 for "
+                   "microseconds); default: the prepared sequence's meta.json, 1 for a video, "
+                   "else the numbers as they are")
     return p
 
 
@@ -206,16 +210,17 @@ def main(argv: list[str] | None = None) -> int:
         transform = FrameTransform(image_size, crop_size)
         localizer = StreamingLocalizer(loaded.model, loaded.stats, n_frames, skip, args.window,
                                        transform)
+        seconds = (args.timestamp_seconds if args.timestamp_seconds is not None
+                   else timestamp_seconds(args.input))
         timestamps, ts, qs = [], [], []
         for pose in localizer.run(iter_frames(args.input)):
             timestamps.append(pose.timestamp)
             ts.append(pose.t)
             qs.append(pose.q)
             if args.live:
-                (qw, qx, qy, qz), (x, y, z) = pose.q, pose.t
-                print(f"{pose.timestamp} {x:.6f} {y:.6f} {z:.6f} {qx:.6f} {qy:.6f} {qz:.6f} "
-                      f"{qw:.6f}", flush=True)
-        write_tum(args.output, np.asarray(timestamps), np.stack(ts), np.stack(qs))
+                print(format_tum([pose.timestamp], pose.t[None], pose.q[None], seconds), end="",
+                      flush=True)
+        write_tum(args.output, np.asarray(timestamps), np.stack(ts), np.stack(qs), seconds)
     except (OSError, ValueError) as err:
         print(f"robustloc-stream: {err}", file=sys.stderr)
         return 1

@@ -6,6 +6,7 @@ Each yields ``(timestamp, image)`` with ``image`` uint8 ``(3, H, W)`` RGB, one f
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from collections.abc import Iterator
@@ -15,6 +16,7 @@ import cv2
 import torch
 
 from robustloc.data.images import read_frame
+from robustloc.data.layout import IMAGES_DIR, META_FILE, seconds_per_timestamp
 
 __all__ = ["IMAGE_SUFFIXES", "iter_frames", "iter_image_folder", "iter_video", "list_images"]
 
@@ -78,6 +80,22 @@ def iter_video(path: str | os.PathLike) -> Iterator[tuple[float, torch.Tensor]]:
         capture.release()
     if index == 0:
         raise ValueError(f"{path}: no frame could be decoded")
+
+
+def timestamp_seconds(source: str | os.PathLike) -> float | None:
+    """Seconds per unit of the timestamps that :func:`iter_frames` gives for ``source``: 1 for a
+    video; for the ``images/`` folder of a prepared sequence, its ``meta.json``'s unit; None (the
+    numbers as they are) for any other folder, whose file names carry no unit."""
+    source = Path(source)
+    if source.is_file():
+        return 1.0
+    meta = source.parent / META_FILE
+    if source.name == IMAGES_DIR and meta.is_file():
+        try:
+            return seconds_per_timestamp(json.loads(meta.read_text()))
+        except (ValueError, AttributeError):
+            raise ValueError(f"{meta}: not a JSON object of sequence metadata") from None
+    return None
 
 
 def iter_frames(source: str | os.PathLike) -> Iterator[tuple[int | float, torch.Tensor]]:

@@ -29,7 +29,10 @@ ABLATION_SEEDS = 2
 #: stand-ins, all different so that no two cells of the tables are one experiment (the split
 #: variants ``synth_robotcar_within``, ``synth_loop_a/_b`` and the perturbed scenes are configs in
 #: ``experiments/data``; the sweep configs under ``experiments/sweep/smoke`` use the same names).
-#: The cpu scale uses the smoke scale's stand-ins, rendered larger and longer.
+#: The cpu scale uses the smoke scale's stand-ins, rendered larger and longer, except for Loop
+#: (cross-day) and its perturbed copies: the procedural synth_robotcar's test traversals (another
+#: day's light and weather) are beyond what its few hundred steps learn (docs/tables.md), so
+#: there it is synth_loop (and Full, synth_robotcar).
 _STANDINS: dict[str, tuple[str, str]] = {
     "loop_cross": ("robotcar_loop_cross_day", "synth_robotcar"),
     "loop_within": ("robotcar_loop_within_day", "synth_robotcar_within"),
@@ -40,8 +43,11 @@ _STANDINS: dict[str, tuple[str, str]] = {
     "perturbed_medium": ("robotcar_perturbed_medium", "synth_robotcar_medium"),
     "perturbed_hard": ("robotcar_perturbed_hard", "synth_robotcar_hard"),
 }
+_CPU_STANDINS = {"loop_cross": "synth_loop", "full": "synth_robotcar",
+                 "perturbed_medium": "synth_loop_perturbed_medium",
+                 "perturbed_hard": "synth_loop_perturbed_hard"}
 SCENES: dict[str, dict[Scale, str]] = {
-    scene: {"paper": paper, "smoke": standin, "cpu": standin}
+    scene: {"paper": paper, "smoke": standin, "cpu": _CPU_STANDINS.get(scene, standin)}
     for scene, (paper, standin) in _STANDINS.items()
 }
 
@@ -401,6 +407,23 @@ def _ablation(select: Mapping[str, Mapping[str, str]], sweep: str = "ablation") 
 #: The paper's model on Loop (cross-day) is one configuration wherever it appears.
 _FULL_MODEL = (RunCell(LOOP_SWEEP, _scene("loop_cross"), "mean"),)
 
+#: The augmentation that the full model trains with at each scale: the paper's 'more', but
+#: 'less' at the cpu scale (its few hundred steps from scratch learn no translation with 'more';
+#: docs/tables.md). The other augmentation is the ablation_augmentation sweep's run.
+FULL_AUGMENTATION: dict[Scale, str] = {"smoke": "more", "cpu": "less", "paper": "more"}
+
+
+def _augmentation_cell(name: str) -> RunCell:
+    full = {sc for sc in SCALES if FULL_AUGMENTATION[sc] == name}
+    return RunCell(
+        {sc: LOOP_SWEEP[sc] if sc in full else "ablation_augmentation" for sc in SCALES},
+        {sc: {"data": SCENES["loop_cross"][sc]} if sc in full else {"augmentation": name}
+         for sc in SCALES},
+        "mean")
+
+
+_AUGMENTATION = {name: _augmentation_cell(name) for name in ("more", "less")}
+
 ABLATION = PaperTable(
     key="ablation",
     number=4,
@@ -438,15 +461,16 @@ ABLATION = PaperTable(
         ),
         Section(
             rows=(
-                Row("more augmentation", ("4.68 / 2.67",), _FULL_MODEL),
-                Row("less augmentation", ("5.32 / 3.17",),
-                    _ablation(_same("less", "augmentation"), "ablation_augmentation")),
+                Row("more augmentation", ("4.68 / 2.67",), (_AUGMENTATION["more"],)),
+                Row("less augmentation", ("5.32 / 3.17",), (_AUGMENTATION["less"],)),
             )
         ),
     ),
     notes=("'+ multi-level decoding', 'diffusion at stage 4' and 'more augmentation' are the "
            "full model on Loop (cross-day), as in Table 1 (the paper gives all four 4.68 / 2.67): "
-           "here they are that one run of Table 1.",),
+           "here they are that one run of Table 1. At the cpu scale the full model trains with "
+           "less augmentation, so 'less augmentation' is that run and 'more augmentation' the "
+           "ablation_augmentation sweep's.",),
 )
 
 

@@ -48,10 +48,12 @@ CONF = REPO / "conf"
 
 #: Synthetic scenes that the smoke-scale data configs read, rendered by robustloc.data.synthetic.
 SMOKE_SCENES = ("synth_robotcar", "synth_loop", "synth_loop_hard")
-#: Perturbed smoke scenes: name -> (source scene, robustloc.data.prepare.perturb preset).
-SMOKE_PERTURBED = {
-    "synth_robotcar_medium": ("synth_robotcar", "medium"),
-    "synth_robotcar_hard": ("synth_robotcar", "hard"),
+#: Perturbed scenes per scale: name -> (source scene, robustloc.data.prepare.perturb preset).
+PERTURBED: dict[Scale, dict[str, tuple[str, str]]] = {
+    "smoke": {"synth_robotcar_medium": ("synth_robotcar", "medium"),
+              "synth_robotcar_hard": ("synth_robotcar", "hard")},
+    "cpu": {"synth_loop_perturbed_medium": ("synth_loop", "medium"),
+            "synth_loop_perturbed_hard": ("synth_loop", "hard")},
 }
 #: Shorter side of the rendered smoke scenes: the size experiments/scale/smoke.yaml feeds the net.
 SMOKE_RENDER_SIZE = 48
@@ -123,9 +125,10 @@ def missing_sequences(root: Path, names: Sequence[str]) -> list[tuple[str, Path]
 
 
 def prepare_synthetic_data(root: Path, scale: Scale) -> None:
-    """Render the synthetic scenes of ``scale`` (cached) and perturb ``synth_robotcar``'s test
-    traversals: 48 px and 160 frames a traversal at smoke scale, :data:`CPU_RENDER_SIZE` px and
-    :data:`CPU_TRAIN_FRAMES` / :data:`CPU_TEST_FRAMES` procedural frames at cpu scale."""
+    """Render the synthetic scenes of ``scale`` (cached) and perturb the test traversals of
+    :data:`PERTURBED`'s sources: 48 px and 160 frames a traversal at smoke scale,
+    :data:`CPU_RENDER_SIZE` px and :data:`CPU_TRAIN_FRAMES` / :data:`CPU_TEST_FRAMES` procedural
+    frames at cpu scale."""
     from robustloc.data.layout import META_FILE
     from robustloc.data.prepare.perturb import perturb_scene
     from robustloc.data.synthetic import generate_scene
@@ -143,7 +146,7 @@ def prepare_synthetic_data(root: Path, scale: Scale) -> None:
         for sequences, frames in ((train, CPU_TRAIN_FRAMES), (test, CPU_TEST_FRAMES)):
             generate_scene(root, scene, image_size=CPU_RENDER_SIZE, sequences=list(sequences),
                            max_frames=frames, overwrite=True, procedural=True)
-    for scene, (source, preset) in SMOKE_PERTURBED.items():
+    for scene, (source, preset) in PERTURBED[scale].items():
         test = [str(s) for s in data_config(scene)["test_sequences"]]
         for seq in test:
             copy, original = root / scene / seq / META_FILE, root / source / seq / META_FILE

@@ -19,6 +19,7 @@ from lightning.pytorch.utilities import rank_zero_info
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
 from robustloc.atomic import atomic_path
+from robustloc.data.dataset import sequence_seconds
 from robustloc.data.sampling import ResumableLoader
 from robustloc.trajectory import rows_by_sequence, write_tum
 
@@ -247,8 +248,10 @@ class TUMPredictionWriter(BasePredictionWriter):
         q = torch.cat([o["q"][:, c] for o in outputs]).cpu().numpy()
         dataset = getattr(getattr(trainer, "datamodule", None), "predict_dataset", None)
         names = list(getattr(dataset, "sequence_names", []))
+        units = sequence_seconds(dataset)
         out_dir = Path(self.output_dir or Path(trainer.log_dir or trainer.default_root_dir)
                        / "predictions")
         suffix = f".rank{trainer.global_rank}" if trainer.world_size > 1 else ""
         for name, rows in rows_by_sequence(seq, frame, names).items():
-            write_tum(out_dir / f"{name}.pred{suffix}.tum", stamp[rows], t[rows], q[rows])
+            write_tum(out_dir / f"{name}.pred{suffix}.tum", stamp[rows], t[rows], q[rows],
+                      units.get(name))

@@ -27,6 +27,7 @@ from lightning.pytorch.utilities import rank_zero_warn
 from PIL import Image
 from torch import nn
 
+from robustloc.data.dataset import sequence_seconds
 from robustloc.data.poses import PoseStats
 from robustloc.geometry import matrix_to_quaternion, quaternion_to_matrix
 from robustloc.inference import SharedTrunk, decode_poses
@@ -300,11 +301,13 @@ class RobustLocModule(pl.LightningModule):
         datamodule = getattr(self.trainer, "datamodule", None)
         dataset = getattr(datamodule, "test_dataset", None)
         names = list(getattr(dataset, "sequence_names", []))
+        units = sequence_seconds(dataset)
         out = {}
         for name, rows in rows_by_sequence(keys[:, 0], keys[:, 1], names).items():
             p = poses[rows]
             out[name] = {"timestamps": keys[rows, 2], "pred_t": p[:, 0:3], "pred_q": p[:, 3:7],
-                         "gt_t": p[:, 7:10], "gt_q": p[:, 10:14]}
+                         "gt_t": p[:, 7:10], "gt_q": p[:, 10:14],
+                         "seconds": units.get(name)}
         return out
 
     def _write_trajectories(self, per_sequence: dict[str, dict[str, np.ndarray]]) -> None:
@@ -312,9 +315,10 @@ class RobustLocModule(pl.LightningModule):
                                                    or self.trainer.default_root_dir)
                        / "trajectories")
         for name, rows in per_sequence.items():
-            write_tum(out_dir / f"{name}.gt.tum", rows["timestamps"], rows["gt_t"], rows["gt_q"])
+            write_tum(out_dir / f"{name}.gt.tum", rows["timestamps"], rows["gt_t"], rows["gt_q"],
+                      rows["seconds"])
             write_tum(out_dir / f"{name}.pred.tum", rows["timestamps"], rows["pred_t"],
-                      rows["pred_q"])
+                      rows["pred_q"], rows["seconds"])
         png = plot_trajectories({n: (r["gt_t"], r["pred_t"]) for n, r in per_sequence.items()},
                                 out_dir / "trajectories.png", title="test trajectories")
         log_image(self.loggers, "test/trajectories", png, self.global_step)

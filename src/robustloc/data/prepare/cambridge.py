@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from robustloc.data.images import copy_resized
-from robustloc.data.layout import image_path, is_complete, scene_lock
+from robustloc.data.layout import TIMESTAMP_SECONDS, image_path, is_complete, scene_lock
 from robustloc.data.prepare.writer import (
     begin_sequence,
     common_image_size,
@@ -171,6 +171,7 @@ def prepare_sequence(
     sizes = run_parallel(copy_resized, tasks, workers, desc=seq_dir.name, progress=progress)
     meta = {
         "source": "cambridge",
+        TIMESTAMP_SECONDS: None,
         "image_size": common_image_size(seq_dir, sizes),
         "camera": None,
         "raw": str(scene_dir / entries[0].sequence),

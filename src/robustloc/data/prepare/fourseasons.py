@@ -33,7 +33,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from robustloc.data.images import copy_resized
-from robustloc.data.layout import image_path
+from robustloc.data.layout import TIMESTAMP_SECONDS, image_path
 from robustloc.data.prepare.writer import (
     begin_sequence,
     common_image_size,
@@ -241,6 +241,7 @@ def prepare_recording(
     sizes = run_parallel(copy_resized, tasks, workers, desc=seq_dir.name, progress=progress)
     meta = {
         "source": "4seasons",
+        TIMESTAMP_SECONDS: 1e-9,
         "image_size": common_image_size(seq_dir, sizes),
         "camera": None,
         "raw": str(recording),

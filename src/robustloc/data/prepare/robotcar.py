@@ -34,7 +34,7 @@ from PIL import Image
 from scipy.spatial.transform import Rotation, Slerp
 
 from robustloc.data.images import copy_resized, png_size, read_png, resize_shorter, save_png
-from robustloc.data.layout import image_path
+from robustloc.data.layout import TIMESTAMP_SECONDS, image_path
 from robustloc.data.poses import read_pose_file
 from robustloc.data.prepare.writer import (
     begin_sequence,
@@ -323,6 +323,7 @@ def prepare_traversal(
                        "cx": camera.cx * scale, "cy": camera.cy * scale}
     meta = {
         "source": "robotcar",
+        TIMESTAMP_SECONDS: 1e-6,
         "image_size": out_size,
         "camera": camera_meta,
         "raw": str(traversal),
@@ -419,6 +420,7 @@ def prepare_reference_sequence(
     sizes = run_parallel(copy_resized, tasks, workers, desc=seq_dir.name, progress=progress)
     meta = {
         "source": "reference",
+        TIMESTAMP_SECONDS: 1e-6,
         "image_size": common_image_size(seq_dir, sizes),
         "camera": None,
         "raw": str(images_dir),

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from robustloc.data.images import copy_resized
-from robustloc.data.layout import image_path, is_complete, scene_lock
+from robustloc.data.layout import TIMESTAMP_SECONDS, image_path, is_complete, scene_lock
 from robustloc.data.prepare.writer import (
     begin_sequence,
     common_image_size,
@@ -156,6 +156,7 @@ def prepare_sequence(
     sizes = run_parallel(copy_resized, tasks, workers, desc=seq_dir.name, progress=progress)
     meta = {
         "source": "7scenes",
+        TIMESTAMP_SECONDS: 1 / 30,
         "image_size": common_image_size(seq_dir, sizes),
         "camera": None,
         "raw": str(raw_seq),

@@ -31,6 +31,7 @@ from robustloc.data.layout import (
     IMAGES_DIR,
     META_FILE,
     POSES_FILE,
+    TIMESTAMP_SECONDS,
     image_path,
     scene_lock,
     sequence_defect,
@@ -344,6 +345,7 @@ def _render_scene(plan: ScenePlan, settings: RenderSettings, scene_dir: Path,
         write_prepared_poses(seq_dir / POSES_FILE, seq.drive.timestamps, seq.drive.poses)
         meta = {
             "source": "synthetic",
+            TIMESTAMP_SECONDS: 1e-6,
             "image_size": [camera.height, camera.width],
             "camera": camera.intrinsics(),
             "pose_frame": POSE_FRAME,

@@ -1,0 +1,7 @@
+# CPU-scale stand-in of Perturbed RobotCar Medium: synth_loop's test traversals corrupted with
+# robustloc-prepare perturb --scene synth_loop --preset medium (training traversals linked clean).
+_target_: robustloc.data.datamodule.PoseDataModule
+root: ${data_root}
+scene: synth_loop_perturbed_medium
+train_sequences: [train_a, train_b]
+test_sequences: [test_a, test_b]
