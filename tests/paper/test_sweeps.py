@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import yaml
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 from PIL import Image
 
 from robustloc.data.layout import image_path, write_sequence_meta
@@ -43,8 +44,9 @@ def compose_sweep(scale: str, sweep: str, extra: list[str] | None = None):
     """The config of the first job of the sweep, as the training app composes it."""
     first = [f"{k}={v[0]}" for k, v in sweep_params(scale, sweep).items()]
     overrides = [f"hydra.searchpath=[file://{EXPERIMENTS}]", f"+sweep={scale}/{sweep}", *first]
+    app = "retrieval" if sweep == "retrieval" else "config"  # robustloc.training.retrieval's
     with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
-        return compose("config", overrides=overrides + (extra or []), return_hydra_config=True)
+        return compose(app, overrides=overrides + (extra or []), return_hydra_config=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -81,6 +83,19 @@ def test_every_baseline_composes_at_every_scale_with_the_scales_trunk(scale, lab
     assert cfg.data.n_frames == int(select["data.n_frames"])
     assert "heads" not in cfg.model  # RobustLoc's widths stay out of the baselines' nodes
     assert cfg.model.backbone == ("resnet34" if scale == "paper" else "resnet18")
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_retrieval_reads_the_robustloc_run_of_its_own_cell(scale):
+    cfg = compose_sweep(scale, "retrieval")
+    seed = ",seed=${seed}" if published.SEEDS[scale] else ""
+    # Resolved in the job, where Hydra names the data choice and the folder is the perturbed
+    # sweep's run of the same data (and seed).
+    path = OmegaConf.to_container(cfg, resolve=False)["ckpt_path"]
+    assert path.endswith(f"/{scale}/perturbed/data=${{hydra:runtime.choices.data}}{seed}")
+    assert {"data": cfg.hydra.runtime.choices.data} in published.sweep_cells("perturbed", scale)
+    assert reproduce.sweep_command(scale, "retrieval", {}, "basic", [])[2] == (
+        "robustloc.training.retrieval")
 
 
 def test_cpu_scale_is_procedural_64px_resnet18_fixed_steps_and_seeds():

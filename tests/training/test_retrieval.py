@@ -122,3 +122,22 @@ def test_missing_checkpoint_fails_and_is_recorded(tiny_root, tmp_path):
     assert "ckpt_path:" in done.stderr and "does not exist" in done.stderr
     res = json.loads((tmp_path / "bad" / "results.json").read_text())
     assert res["status"] == "failed" and "does not exist" in res["error"]
+
+
+def test_a_run_folder_stands_for_its_best_checkpoint_and_extra_tests_are_scored(
+        datamodule, tiny_root, tmp_path):
+    torch.manual_seed(2)
+    model = PoseNet(backbone="resnet18", hidden=16)
+    run_dir = tmp_path / "train"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    ckpt = run_dir / "checkpoints" / "best-epoch000-step0000002.ckpt"
+    torch.save({"state_dict": {f"model.{k}": v for k, v in model.state_dict().items()}}, ckpt)
+    (run_dir / "results.json").write_text(json.dumps({"status": "ok", "best_ckpt": str(ckpt)}))
+    done = _run(tiny_root, tmp_path / "ret", "model=posenet", "++model.hidden=16",
+                f"ckpt_path={run_dir}", "extra_tests={again: {scene: synth_loop}}")
+    assert done.returncode == 0, done.stderr[-3000:]
+    res = json.loads((tmp_path / "ret" / "results.json").read_text())
+    expected = evaluate(datamodule, model.backbone)
+    assert res["test"] == pytest.approx(expected["test"], rel=1e-9)
+    # The same test traversals again: the same errors.
+    assert res["extra_tests"]["again"]["test"] == pytest.approx(res["test"], rel=1e-9)

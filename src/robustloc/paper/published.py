@@ -352,6 +352,19 @@ FOURSEASONS = PaperTable(
     ),
 )
 
+def _retrieval_row(label: str, oracle: str) -> Row:
+    """Retrieval (``oracle`` "false": the pose of the nearest training frame by the trunk
+    descriptor of the RobustLoc run of the same column and seed) or oracle retrieval ("true")
+    on Table 3's Medium and Hard columns, from the ``retrieval`` sweep; not in the paper."""
+    cells: list[RunCell | None] = []
+    for _, scenes, tests in _T3[:2]:
+        select = {sc: {"data": SCENES[scenes[sc]][sc], "retrieval.oracle": oracle}
+                  for sc in SCALES}
+        cells += [RunCell("retrieval", select, metric, dict(tests) or None)
+                  for metric in ("mean", "median")]
+    return Row(label, ("",) * 6, ours=(*cells, None, None), ours_label=f"{label} (this code)")
+
+
 PERTURBED = PaperTable(
     key="perturbed",
     number=3,
@@ -363,6 +376,11 @@ PERTURBED = PaperTable(
     columns=_MEAN_MEDIAN,
     ours_as="row",
     wide=True,
+    notes=("Retrieval and oracle retrieval are not in the paper: the field's sanity check "
+           "(Sattler et al., CVPR 2019), the pose of the training frame nearest by a trunk "
+           "descriptor (of the RobustLoc run of the same column and seed) or by true position "
+           "(the best any retrieval can do with this training coverage); "
+           "robustloc.training.retrieval.",),
     sections=(
         Section(
             rows=(
@@ -394,6 +412,8 @@ PERTURBED = PaperTable(
                     ours=_cells(_T3),
                     ours_label=OURS_LABEL,
                 ),
+                _retrieval_row("Retrieval", "false"),
+                _retrieval_row("Oracle retrieval", "true"),
             )
         ),
     ),

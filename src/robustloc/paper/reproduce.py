@@ -223,8 +223,10 @@ def _product_groups(cells: Sequence[Mapping[str, str]], keys: Sequence[str]
 
 def sweep_command(scale: Scale, sweep: str, group: Mapping[str, Sequence[str]],
                   launcher: str, extra: Sequence[str]) -> list[str]:
-    """The Hydra multirun command line of one group of cells."""
-    cmd = [sys.executable, "-m", "robustloc.training.train", "-m", "--config-dir", str(EXPERIMENTS),
+    """The Hydra multirun command line of one group of cells (the retrieval app for the
+    ``retrieval`` sweep, the training app for the others)."""
+    app = "robustloc.training.retrieval" if sweep == "retrieval" else "robustloc.training.train"
+    cmd = [sys.executable, "-m", app, "-m", "--config-dir", str(EXPERIMENTS),
            f"+sweep={scale}/{sweep}"]
     cmd += [f"{key}={','.join(values)}" for key, values in group.items()]
     if launcher != "basic":

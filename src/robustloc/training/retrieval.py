@@ -3,7 +3,8 @@
 - ``retrieval``: each query frame takes the pose of the training frame whose global descriptor
   is nearest (largest cosine similarity). The descriptor is the global average of the stage-4
   map of a ResNet trunk: the ``backbone`` of the network saved in ``ckpt_path`` (built from the
-  ``model`` config, so pass the overrides it was trained with), or, without ``ckpt_path``, a
+  ``model`` config, so pass the overrides it was trained with; a training run folder stands for
+  its best checkpoint), or, without ``ckpt_path``, a
   bare trunk with ``model.backbone`` and ``model.weights`` (``imagenet`` where the local
   torchvision cache has them; ``none`` gives random features).
 - ``oracle_retrieval`` (``retrieval.oracle=true``): each query takes the training pose whose
@@ -12,8 +13,9 @@
 
 The database is the training split as the networks see it (each training sequence without its
 validation tail); the queries are every frame of the validation split and of the test
-sequences. Errors use the metrics of test runs and ``<run_dir>/results.json`` has the training
-app's format (``mode`` is ``retrieval`` or ``oracle_retrieval``)::
+sequences, and those of ``extra_tests`` (as in the training app: the same database, the test
+traversals perturbed). Errors use the metrics of test runs and ``<run_dir>/results.json`` has
+the training app's format (``mode`` is ``retrieval`` or ``oracle_retrieval``)::
 
     robustloc-retrieval data=synth_loop [ckpt_path=<.ckpt> model=<name> ...] [retrieval.oracle=true]
     python -m robustloc.training.retrieval ...       (the same)
@@ -31,7 +33,7 @@ import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torch import nn
 from torch.utils.data import DataLoader
 
@@ -42,7 +44,7 @@ from robustloc.geometry import matrix_to_quaternion
 from robustloc.metrics import PoseErrors
 from robustloc.models.backbone import ResNetBackbone
 from robustloc.training.configs import CONFIG_DIR
-from robustloc.training.run import instantiate_node
+from robustloc.training.run import check_extra_tests, instantiate_node
 
 __all__ = [
     "descriptors",
@@ -152,8 +154,24 @@ def evaluate(datamodule: Any, backbone: ResNetBackbone | None, batch_size: int =
     return out
 
 
-def _checkpoint_backbone(cfg: DictConfig, ckpt_path: str) -> ResNetBackbone:
+def _checkpoint_file(ckpt_path: str) -> Path:
+    """``ckpt_path`` itself, or for a run folder the best checkpoint its ``results.json`` names."""
     path = Path(ckpt_path)
+    results = path / "results.json"
+    if path.is_dir():
+        if not results.is_file():
+            raise FileNotFoundError(f"ckpt_path: {path} is a folder without results.json "
+                                    "(expected a .ckpt or a training run folder)")
+        best = json.loads(results.read_text()).get("best_ckpt")
+        if not best:
+            raise ValueError(f"ckpt_path: {results} names no best checkpoint (did the run "
+                             "finish?)")
+        return Path(best)
+    return path
+
+
+def _checkpoint_backbone(cfg: DictConfig, ckpt_path: str) -> ResNetBackbone:
+    path = _checkpoint_file(ckpt_path)
     if not path.is_file():
         raise FileNotFoundError(f"ckpt_path: {path} does not exist (expected a robustloc .ckpt)")
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
@@ -187,6 +205,7 @@ def run(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict[str, Any]:
                                "best_ckpt": None if oracle else ckpt, "last_ckpt": None,
                                "run_dir": str(run_dir)}
     try:
+        check_extra_tests(cfg)
         torch.manual_seed(cfg.seed)
         datamodule = instantiate_node(cfg.data)
         backbone = None
@@ -195,6 +214,11 @@ def run(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict[str, Any]:
                         else ResNetBackbone(cfg.model.backbone, cfg.model.weights))
             backbone.to(cfg.retrieval.device)
         results.update(evaluate(datamodule, backbone, cfg.retrieval.batch_size))
+        if cfg.get("extra_tests"):
+            results["extra_tests"] = {
+                str(name): evaluate(instantiate_node(OmegaConf.merge(cfg.data, changes)),
+                                    backbone, cfg.retrieval.batch_size)
+                for name, changes in cfg.extra_tests.items()}
         results["status"] = "ok"
     except Exception as exc:
         results["error"] = f"{type(exc).__name__}: {exc}"
