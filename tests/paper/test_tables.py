@@ -191,6 +191,11 @@ def test_main_writes_every_table_and_says_smoke_is_not_a_reproduction(tmp_path, 
     assert combined.startswith("# RobustLoc tables: smoke scale\n\n> **Synthetic smoke-scale")
     assert all((out / f"{k}.md").read_text() in combined for k in TABLES)
     assert "| log (quaternion) | 2.04 | 2.50 |" in (out / "graph_rotation.md").read_text()
+    # Each table says what wrote it, from which code, on which machine.
+    provenance = re.search(r"- Written by `robustloc-tables --sweeps \S+ --out \S+ --scale smoke` "
+                           r"at (commit [0-9a-f]+( \+ local changes)?|an unknown commit) on "
+                           r".+, \d+ cores\.", (out / "ablation.md").read_text())
+    assert provenance, (out / "ablation.md").read_text()[-600:]
 
 
 def test_main_rejects_a_missing_sweeps_folder(tmp_path, capsys):

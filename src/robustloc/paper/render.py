@@ -349,14 +349,19 @@ def to_latex(filled: FilledTable) -> str:
 
 
 def write_tables(
-    sweeps: Path, out: Path, scale: Scale, keys: Sequence[str] | None = None
+    sweeps: Path, out: Path, scale: Scale, keys: Sequence[str] | None = None,
+    provenance: str | None = None,
 ) -> list[FilledTable]:
     """Write ``<out>/<key>.md``, ``<out>/<key>.tex`` per table and ``<out>/tables.md`` /
-    ``tables.tex`` with all of them; return the filled tables."""
+    ``tables.tex`` with all of them; return the filled tables. ``provenance`` (what wrote
+    them, at which commit, on which machine) becomes the first remark of every table."""
     results = SweepResults(Path(sweeps), scale)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     filled = [fill(TABLES[k], results) for k in (keys or list(TABLES))]
+    if provenance:
+        for f in filled:
+            f.remarks.insert(0, provenance)
     md_all, tex_all = [_index_heading(scale)], []
     for f in filled:
         md, tex = to_markdown(f), to_latex(f)

@@ -39,6 +39,7 @@ from omegaconf import OmegaConf
 
 from robustloc.atomic import atomic_write
 from robustloc.paper import published, render
+from robustloc.paper.provenance import code_version, platform
 from robustloc.paper.published import SCALES, RunCell, Scale
 from robustloc.paper.sweeps import RunRecord, SweepResults
 
@@ -266,14 +267,6 @@ def run_benchmark(out: Path, device: str, repeats: int) -> dict:
     return record
 
 
-def platform() -> str:
-    """The CPU model and core count of this machine, for the speed note."""
-    model = next((line.split(":", 1)[1].strip() for line in
-                  Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name")),
-                 "unknown CPU") if Path("/proc/cpuinfo").is_file() else "unknown CPU"
-    return f"{model}, {os.cpu_count()} cores"
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m robustloc.paper.reproduce",
@@ -358,7 +351,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"[speed] {record['status']}: {record['error'] or bench_file}", flush=True)
 
     if not args.dry_run:
-        filled = render.write_tables(sweeps, out, scale)
+        command = " ".join(["python -m robustloc.paper.reproduce",
+                            shlex.join(argv if argv is not None else sys.argv[1:])]).strip()
+        provenance = f"Written by `{command}` at {code_version()} on {platform()}."
+        filled = render.write_tables(sweeps, out, scale, provenance=provenance)
         for f in filled:
             print(f"[table] {f.table.number} {f.table.key}: {f.filled}/{len(f.table.cells)} cells "
                   f"-> {out / (f.table.key + '.md')}", flush=True)

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from robustloc.paper.provenance import code_version, platform
 from robustloc.paper.published import SCALES, TABLES
 from robustloc.paper.render import SCALE_WARNINGS, write_tables
 
@@ -33,8 +35,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--sweeps {args.sweeps}: no such folder")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {args.out}: a file, not a folder")
+    command = shlex.join(["robustloc-tables", *(argv if argv is not None else sys.argv[1:])])
+    provenance = f"Written by `{command}` at {code_version()} on {platform()}."
     try:
-        filled = write_tables(args.sweeps, args.out, args.scale, args.tables)
+        filled = write_tables(args.sweeps, args.out, args.scale, args.tables, provenance)
     except OSError as exc:
         parser.error(f"--out {args.out}: cannot write the tables ({exc.strerror or exc})")
     if args.scale in SCALE_WARNINGS:

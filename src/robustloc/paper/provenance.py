@@ -1,0 +1,31 @@
+"""Where a result came from: the commit of this checkout and the machine it ran on."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+
+def code_version() -> str:
+    """``commit <sha>`` of the checkout this package runs from (``+ local changes`` when its
+    tree differs), or ``an unknown commit`` outside a git checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, check=True,
+                             capture_output=True, text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=here, check=True, capture_output=True, text=True,
+                               timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "an unknown commit"
+    return f"commit {sha}" + (" + local changes" if dirty else "")
+
+
+def platform() -> str:
+    """The CPU model and core count of this machine."""
+    cpuinfo = Path("/proc/cpuinfo")
+    model = next((line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines()
+                  if line.startswith("model name")), "unknown CPU") if cpuinfo.is_file() \
+        else "unknown CPU"
+    return f"{model}, {os.cpu_count()} cores"
