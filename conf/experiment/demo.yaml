@@ -24,6 +24,8 @@ demo:
 model:
   backbone: resnet18
   weights: none
+
+robustloc_width:
   heads: 4
   vector_blocks: 1
   decoder_hidden: 64

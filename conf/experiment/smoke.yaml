@@ -8,6 +8,8 @@ defaults:
 
 model:
   backbone: resnet18
+
+robustloc_width:
   heads: 2
   vector_blocks: 1
   decoder_hidden: 32

@@ -77,3 +77,20 @@ def test_demo_table_lists_model_and_baseline_side_by_side():
     assert [float(x) for x in row.replace("|", " ").split()[1:]] == [
         1.234, 1.0, 2.0, 1.5, 50.0, 48.0, 90.0, 88.0]
     assert "mean-pose baseline" in rows[0] and "RobustLoc" in rows[0]
+
+
+@pytest.mark.parametrize("experiment", ["smoke", "demo", "paper"])
+def test_every_preset_builds_a_baseline_with_the_presets_trunk(experiment):
+    """The presets shrink RobustLoc through robustloc_width, so a baseline's node holds only
+    its own constructor's arguments (an unknown one would stop instantiation)."""
+    from robustloc.training.run import instantiate_node
+
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose("config", overrides=[f"experiment={experiment}", "model=atloc",
+                                           "data.n_frames=1", "model.weights=none"])
+        robustloc = compose("config", overrides=[f"experiment={experiment}"])
+    model = instantiate_node(cfg.model)
+    assert type(model).__name__ == "AtLoc"
+    assert cfg.model.backbone == robustloc.model.backbone
+    assert cfg.loss._target_.endswith("HomoscedasticPoseLoss")  # AtLoc's own, not RobustLoc's
+    assert robustloc.model.heads == robustloc.robustloc_width.heads
