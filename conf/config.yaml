@@ -41,6 +41,10 @@ test: true
 # traversals perturbed: {hard: {scene: robotcar_loop_hard}}); results.json's extra_tests.
 extra_tests: null
 
+# Initial log-weights (translation, rotation, relative translation, relative rotation) of the
+# learned pose-loss weighting that conf/loss/*.yaml share: MapNet's and the authors' 0 / -3.
+pose_loss_init: [0.0, -3.0, 0.0, -3.0]
+
 # RobustLoc's widths (conf/model/robustloc.yaml reads them), kept outside the model node so that
 # a scale preset can shrink RobustLoc and leave the baselines' nodes alone.
 robustloc_width:

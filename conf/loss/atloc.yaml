@@ -3,4 +3,4 @@
 _target_: robustloc.losses.HomoscedasticPoseLoss
 norm: l1
 relative: false
-init: [0.0, -3.0, 0.0, -3.0]
+init: ${pose_loss_init}

@@ -5,4 +5,4 @@ norm: l1
 relative: true
 # false: no relative-rotation term, as in the authors' code (loss=robustloc_reference).
 relative_rotation: true
-init: [0.0, -3.0, 0.0, -3.0]
+init: ${pose_loss_init}

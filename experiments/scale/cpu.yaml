@@ -27,6 +27,11 @@ robustloc_width:
   vector_blocks: 1
   decoder_hidden: 64
 
+# Equal initial weights of translation and rotation in the learned pose-loss weighting (the
+# paper's 0 / -3 weights the rotation 20x; with translations standardised to unit variance
+# that kept every network at the mean pose within these steps: docs/tables.md).
+pose_loss_init: [0.0, 0.0, 0.0, 0.0]
+
 optimizer:
   lr: 2.0e-3
 
