@@ -105,6 +105,11 @@ def test_cpu_scale_is_procedural_64px_resnet18_fixed_steps_and_seeds():
     assert cfg.data_root.endswith("data/cpu") and cfg.data.n_frames == published.TABLE_FRAMES["cpu"]
     assert set(cfg.extra_tests) == {"synth_loop_perturbed_medium", "synth_loop_perturbed_hard"}
     assert cfg.augmentation.name == published.FULL_AUGMENTATION["cpu"] == "less"
+    assert list(cfg.loss.init) == [0.0, 0.0, 0.0, 0.0]  # equal initial weights at this scale
+    for model in ("mapnet", "atloc_plus", "geoposenet"):
+        assert list(compose_sweep("cpu", "perturbed", [f"model={model}"]).loss.init) == [0.0] * 4
+        assert list(compose_sweep("smoke", "perturbed", [f"model={model}"]).loss.init) == [
+            0.0, -3.0, 0.0, -3.0]  # the paper's elsewhere
     assert sweep_params("cpu", "perturbed")["seed"] == list(published.SEEDS["cpu"]) == ["0", "1",
                                                                                          "2"]
     assert sweep_params("cpu", "ablation")["seed"] == ["0", "1"]
