@@ -334,6 +334,22 @@ def test_reproduce_dry_run_launches_only_missing_cells(tmp_path, capsys):
     assert sys.executable not in out
 
 
+def test_reproduce_dry_run_at_the_cpu_scale_launches_every_seed_and_the_retrieval_app(tmp_path,
+                                                                                     capsys):
+    sweeps = tmp_path / "sweeps"
+    write_run(sweeps / "cpu", "perturbed", {"data": "synth_loop", "seed": "1"}, scale="cpu",
+              test=errors(1.0, 1.0))
+    assert reproduce.main(["--scale", "cpu", "--sweeps-dir", str(sweeps), "--only", "perturbed",
+                           "--only", "retrieval", "--dry-run", "--no-data"]) == 0
+    out = capsys.readouterr().out
+    # RobustLoc's seeds 0 and 2 (1 is done), the baselines a sweep per window size.
+    assert "+sweep=cpu/perturbed data=synth_loop seed=0,2\n" in out
+    assert ("+sweep=cpu/perturbed data=synth_loop data.n_frames=1 "
+            "model=geoposenet,atloc,coordinet,irpnet seed=0,1,2\n") in out
+    assert "$ python -m robustloc.training.retrieval -m --config-dir" in out
+    assert "+sweep=cpu/retrieval data=synth_loop retrieval.oracle=false,true seed=0,1,2\n" in out
+
+
 class _FakeCase:
     """Stands in for robustloc.paper.speed.Case with fixed latencies (ms) per frame count."""
 
