@@ -279,3 +279,17 @@ def test_extra_tests_score_the_best_checkpoint_on_each_set(tiny_root, tmp_path):
 def test_an_extra_test_naming_no_data_key_is_one_line(tiny_root, tmp_path):
     with pytest.raises(ValueError, match=r"extra_tests\.bad: colour not a key of data"):
         train_tiny_run(tiny_root, tmp_path / "run", "extra_tests={bad: {colour: red}}")
+
+
+def test_the_seed_reaches_the_trainer_same_seed_same_weights_bit_for_bit(tiny_root, tmp_path):
+    """What the cpu scale's seed dimension relies on: the seed override alone changes the
+    trained weights, and repeating a seed repeats them exactly (one thread, as in the tests)."""
+    def weights(name: str, seed: int) -> dict[str, torch.Tensor]:
+        run_dir = train_tiny_run(tiny_root, tmp_path / name, f"seed={seed}")
+        best = json.loads((run_dir / "results.json").read_text())["best_ckpt"]
+        return torch.load(best, map_location="cpu", weights_only=False)["state_dict"]
+
+    a, again, other = weights("a", 0), weights("again", 0), weights("other", 1)
+    assert a.keys() == again.keys() == other.keys()
+    assert all(torch.equal(a[k], again[k]) for k in a)
+    assert not all(torch.equal(a[k], other[k]) for k in a)
