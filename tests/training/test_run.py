@@ -283,7 +283,8 @@ def test_an_extra_test_naming_no_data_key_is_one_line(tiny_root, tmp_path):
 
 def test_the_seed_reaches_the_trainer_same_seed_same_weights_bit_for_bit(tiny_root, tmp_path):
     """What the cpu scale's seed dimension relies on: the seed override alone changes the
-    trained weights, and repeating a seed repeats them exactly (one thread, as in the tests)."""
+    trained weights, and repeating a seed repeats them exactly (at one thread count: another
+    count sums in another order)."""
     def weights(name: str, seed: int) -> dict[str, torch.Tensor]:
         run_dir = train_tiny_run(tiny_root, tmp_path / name, f"seed={seed}")
         best = json.loads((run_dir / "results.json").read_text())["best_ckpt"]
