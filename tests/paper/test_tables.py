@@ -221,6 +221,9 @@ def test_reader_takes_overrides_from_results_json_without_a_hydra_folder(tmp_pat
 def test_parse_override():
     assert sweeps.parse_override("+data.n_frames=3") == ("data.n_frames", "3")
     assert sweeps.parse_override("++a=b=c") == ("a", "b=c")
+    # Hydra's sweeper records a swept false,true as False / True.
+    assert sweeps.parse_override("retrieval.oracle=False") == ("retrieval.oracle", "false")
+    assert sweeps.parse_override("name=Falsely") == ("name", "Falsely")
     with pytest.raises(ValueError, match="'graph' is not of the form key=value"):
         sweeps.parse_override("graph")
 

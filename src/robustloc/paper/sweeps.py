@@ -53,11 +53,12 @@ class RunRecord:
 
 
 def parse_override(text: str) -> tuple[str, str]:
-    """``"+data.n_frames=3"`` -> ``("data.n_frames", "3")``; raises ValueError if no ``=``."""
+    """``"+data.n_frames=3"`` -> ``("data.n_frames", "3")``; raises ValueError if no ``=``.
+    Booleans are lower case (a sweep over ``false,true`` records ``False`` / ``True``)."""
     key, sep, value = text.partition("=")
     if not sep:
         raise ValueError(f"override {text!r} is not of the form key=value")
-    return key.lstrip("+~"), value
+    return key.lstrip("+~"), value.lower() if value in ("True", "False") else value
 
 
 def _read_overrides(run_dir: Path, results: Mapping | None) -> dict[str, str]:
