@@ -53,7 +53,8 @@ def test_fit_one_batch_then_predict_from_a_yaml_config(tiny_root, tmp_path):
     [tum] = Path(cli.trainer.log_dir).glob("predictions/test_a.pred.tum")
     predicted = read_tum_trajectory_file(str(tum))
     truth = read_sequence(tiny_root / "synth_loop" / "test_a")
-    np.testing.assert_array_equal(predicted.timestamps, truth.timestamps.astype(np.float64))
+    # TUM stamps in seconds: the prepared microseconds / 1e6, exactly.
+    np.testing.assert_array_equal(predicted.timestamps, truth.timestamps / 1e6)
     # The written poses are the centre frames' predictions of the checkpoint's network, computed
     # here by a plain window-by-window forward, un-normalised in float64 with numpy and decoded
     # (log q = half the rotation vector) by scipy.
