@@ -259,6 +259,7 @@ def _tex_rows(tex: str, label: str) -> list[list[str]]:
 def test_published_numbers_are_the_papers(key, paper_tex):
     table = TABLES[key]
     tex_rows = _tex_rows(paper_tex, table.label)
-    ours = [(r.label, list(r.paper)) for s in table.sections for r in s.rows]
+    # Rows without a single published value (Table 3's retrieval rows) are not in the paper.
+    ours = [(r.label, list(r.paper)) for s in table.sections for r in s.rows if any(r.paper)]
     width = len(table.columns) + 1
     assert [(r[-width], r[-width + 1:]) for r in tex_rows] == ours
