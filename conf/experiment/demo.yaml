@@ -16,8 +16,8 @@ data_root: data/demo
 demo:
   # Frames rendered per traversal (the whole ~1 km loop has about 3,400 at 0.3 m spacing): the
   # first ~300 m of the loop, so that the demo stays short. The test traversals stop earlier,
-  # inside the stretch that training sees (the last 10% of each training traversal is the
-  # validation split, data.val_fraction).
+  # inside the stretch that training sees: pose regression interpolates between trained places
+  # and does not extrapolate beyond them.
   train_frames: 1000
   test_frames: 850
 
