@@ -181,12 +181,6 @@ def _scene(scene: str) -> dict[str, dict[str, str]]:
     return {scale: {"data": SCENES[scene][scale]} for scale in SCALES}
 
 
-def _mean_median(sweep: str, selects: Sequence[Mapping[str, Mapping[str, str]]]) -> tuple:
-    return tuple(
-        RunCell(sweep, sel, metric) for sel in selects for metric in ("mean", "median")
-    )
-
-
 #: Where each column of Tables 1-3 comes from: (sweep per scale, paper scene of the trained data
 #: per scale, extra test set per scale).
 _Column = tuple[Mapping[str, str], Mapping[str, str], Mapping[str, str]]
