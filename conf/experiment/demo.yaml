@@ -1,8 +1,9 @@
 # @package _global_
-# The demo (python -m robustloc.training.demo, make demo): a small RobustLoc trained for about 10 minutes
-# on 2 CPU cores on the synthetic synth_loop scene. Smaller than the paper's model and schedule:
-# ResNet18 from scratch, 64 px, 3 frames, 4 attention heads, one vector block, 400 steps of
-# batch 16 with Adam at 2e-3 on a cosine schedule, mild augmentation.
+# The demo (python -m robustloc.training.demo, make demo): a small RobustLoc trained on 2 CPU cores
+# on the synthetic synth_loop scene, then the same steps of GeoPoseNet on single frames. Smaller
+# than the paper's model and schedule: ResNet18 from scratch, 64 px, 3 frames, 4 attention heads,
+# one vector block, 400 steps of batch 16 with Adam at 2e-3 on a cosine schedule, mild
+# augmentation, equal initial loss weights.
 defaults:
   - override /data: synth_loop
   - override /trainer: cpu
@@ -24,6 +25,11 @@ demo:
 model:
   backbone: resnet18
   weights: none
+
+# Equal initial weights of translation and rotation in the learned pose-loss weighting: the
+# paper's 0 / -3 weights the rotation 20x, which (with translations standardised to unit
+# variance) kept GeoPoseNet at the mean position for these 400 steps (docs/tables.md).
+pose_loss_init: [0.0, 0.0, 0.0, 0.0]
 
 robustloc_width:
   heads: 4

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 
 from robustloc.metrics import METRICS
 
-__all__ = ["SweepSummary", "format_run_summary", "format_table"]
+__all__ = ["SweepSummary", "format_run_summary", "format_table", "format_tables"]
 
 _WIDTHS = (8, 8, 8, 8)
 
@@ -35,6 +35,12 @@ def format_table(model: Mapping[str, Mapping[str, float]],
     """A plain-text table: one row per test sequence (and ``all``), the model's and, when given,
     the baseline's mean / median translation (m) and rotation (deg) errors side by side."""
     tables = [(model_name, model)] + ([("mean-pose baseline", baseline)] if baseline else [])
+    return format_tables(tables)
+
+
+def format_tables(tables: Sequence[tuple[str, Mapping[str, Mapping[str, float]]]]) -> str:
+    """:func:`format_table` for any number of ``(name, {sequence: {metric: value}})`` column
+    blocks; the rows are the first block's sequences, ``n/a`` where another block lacks one."""
     block = len(" ".join(f"{k:>{w}}" for k, w in zip(METRICS, _WIDTHS, strict=True)))
     lines = [f"{'':<20}|" + "|".join(f" {name:^{block}} " for name, _ in tables),
              f"{'sequence':<20}|" + "|".join(
@@ -45,7 +51,7 @@ def format_table(model: Mapping[str, Mapping[str, float]],
                                                             _WIDTHS, strict=True)) + " "
                  for _ in tables)]
     lines.append("-" * len(lines[1]))
-    for name in model:
+    for name in tables[0][1]:
         cells = [" " + " ".join(_cell(t.get(name, {}).get(k), w)
                                 for k, w in zip(METRICS, _WIDTHS, strict=True)) + " "
                  for _, t in tables]
