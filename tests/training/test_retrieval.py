@@ -141,3 +141,28 @@ def test_a_run_folder_stands_for_its_best_checkpoint_and_extra_tests_are_scored(
     assert res["test"] == pytest.approx(expected["test"], rel=1e-9)
     # The same test traversals again: the same errors.
     assert res["extra_tests"]["again"]["test"] == pytest.approx(res["test"], rel=1e-9)
+
+
+def test_test_sets_sharing_the_training_frames_describe_them_once(datamodule, tiny_root,
+                                                                   monkeypatch):
+    import robustloc.training.retrieval as retrieval
+
+    torch.manual_seed(0)
+    backbone = ResNetBackbone("resnet18")
+    described = []
+
+    def counting(backbone, dataset, *args):
+        described.append(len(dataset))
+        return descriptors(backbone, dataset, *args)
+
+    monkeypatch.setattr(retrieval, "descriptors", counting)
+    databases: dict = {}
+    first = evaluate(datamodule, backbone, databases=databases)
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose("retrieval", overrides=[f"data_root={tiny_root}", *DATA])
+    again = evaluate(instantiate_node(cfg.data), backbone, databases=databases)
+    sizes = [len(getattr(datamodule, f"{split}_dataset")) for split in ("train", "val", "test")]
+    assert described == [*sizes, *sizes[1:]]  # the database once, validation and test twice
+    assert again["test"] == pytest.approx(first["test"], rel=1e-12)
+    retrieval_only = evaluate(datamodule, backbone)
+    assert retrieval_only["test"] == pytest.approx(first["test"], rel=1e-12)

@@ -123,17 +123,34 @@ def split_poses(dataset: WindowDataset) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(poses), np.concatenate(ids)
 
 
-def evaluate(datamodule: Any, backbone: ResNetBackbone | None, batch_size: int = 32
-             ) -> dict[str, Any]:
+def _database_key(datamodule: Any) -> tuple:
+    """What the database descriptors depend on: the training frames and the evaluation
+    transform."""
+    train = datamodule.train_dataset
+    frames = tuple((str(Path(seq.path).resolve()), r.start, r.stop)
+                   for seq, r in zip(train.sequences, train.ranges, strict=True))
+    return frames, datamodule.image_size, datamodule.crop_size, datamodule.noise_std
+
+
+def evaluate(datamodule: Any, backbone: ResNetBackbone | None, batch_size: int = 32,
+             databases: dict | None = None) -> dict[str, Any]:
     """Retrieval (with ``backbone``) or oracle retrieval (``backbone=None``) errors of the
     validation split and the test sequences of a set-up :class:`PoseDataModule`:
-    ``{"val": {...}, "test": {...}, "test_per_sequence": {name: {...}}}``."""
+    ``{"val": {...}, "test": {...}, "test_per_sequence": {name: {...}}}``.
+
+    ``databases`` (filled in place) keeps the training frames' descriptors across calls, so that
+    test sets sharing the training frames (a scene's perturbed copies) describe them once."""
     datamodule.setup()
     db_poses, _ = split_poses(datamodule.train_dataset)
     if backbone is not None:
         workers = datamodule.num_workers
-        db_desc = descriptors(backbone, frame_dataset(datamodule, datamodule.train_dataset),
-                              batch_size, workers)
+        databases = {} if databases is None else databases
+        key = _database_key(datamodule)
+        if key not in databases:
+            databases[key] = descriptors(
+                backbone, frame_dataset(datamodule, datamodule.train_dataset), batch_size,
+                workers)
+        db_desc = databases[key]
     out: dict[str, Any] = {"val": {}, "test": None, "test_per_sequence": {}}
     for split in ("val", "test"):
         dataset = getattr(datamodule, f"{split}_dataset")
@@ -213,11 +230,12 @@ def run(cfg: DictConfig, overrides: Sequence[str] = ()) -> dict[str, Any]:
             backbone = (_checkpoint_backbone(cfg, ckpt) if ckpt
                         else ResNetBackbone(cfg.model.backbone, cfg.model.weights))
             backbone.to(cfg.retrieval.device)
-        results.update(evaluate(datamodule, backbone, cfg.retrieval.batch_size))
+        databases: dict = {}
+        results.update(evaluate(datamodule, backbone, cfg.retrieval.batch_size, databases))
         if cfg.get("extra_tests"):
             results["extra_tests"] = {
                 str(name): evaluate(instantiate_node(OmegaConf.merge(cfg.data, changes)),
-                                    backbone, cfg.retrieval.batch_size)
+                                    backbone, cfg.retrieval.batch_size, databases)
                 for name, changes in cfg.extra_tests.items()}
         results["status"] = "ok"
     except Exception as exc:
