@@ -4,7 +4,7 @@ Generates the synthetic ``synth_loop`` scene at the demo's image size (cached in
 apart from full-size scenes in ``data/``), trains a small RobustLoc on the CPU with
 ``experiment=demo``, then the single-frame PoseNet-style baseline (GeoPoseNet: the same trunk,
 one frame per window, the same steps), tests each best checkpoint, and prints the test errors
-of each test traversal for both beside the mean-pose baseline (about 15 minutes on 2 cores).
+of each test traversal for both beside the mean-pose baseline (about 10 minutes on 2 cores).
 The run folder is ``outputs/demo/<date>_<time>``, with one run folder per network in it
 (``robustloc/``, ``geoposenet/``: checkpoints, ``results.json``, TUM trajectories and
 ``trajectories.png``). Extra arguments are Hydra overrides of both runs, e.g.
