@@ -33,7 +33,7 @@ def test_demo_trains_robustloc_and_the_single_frame_baseline(tmp_path):
     assert config["trainer"]["max_steps"] == 4
     # The closing table: RobustLoc, GeoPoseNet and the mean pose, each from its results.json.
     table = done.stdout[done.stdout.index("robustloc demo: test errors"):]
-    header, *_ = table.splitlines()[1:2]
+    header = table.splitlines()[1]
     assert header.index("RobustLoc") < header.index("GeoPoseNet (1 frame)") < header.index(
         "mean-pose baseline")
     [all_row] = [line for line in table.splitlines() if line.startswith("all ")]

@@ -127,7 +127,7 @@ def _database_key(datamodule: Any) -> tuple:
     """What the database descriptors depend on: the training frames and the evaluation
     transform."""
     train = datamodule.train_dataset
-    frames = tuple((str(Path(seq.path).resolve()), r.start, r.stop)
+    frames = tuple((str(seq.path.resolve()), r.start, r.stop)
                    for seq, r in zip(train.sequences, train.ranges, strict=True))
     return frames, datamodule.image_size, datamodule.crop_size, datamodule.noise_std
 
