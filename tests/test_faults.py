@@ -29,7 +29,7 @@ from PIL import Image
 from robustloc.data.framestore import FrameStoreChangedError, open_frame_store, store_problem
 from robustloc.data.images import read_png
 from robustloc.data.layout import read_sequence
-from robustloc.training.callbacks import CheckpointWriteError
+from robustloc.training.checkpoint_io import CheckpointWriteError
 from robustloc.training.run import RUN_LOCK, RunDirLockedError, run
 from tests.training.test_run import _cfg, _results
 

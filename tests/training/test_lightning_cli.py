@@ -19,6 +19,7 @@ from robustloc.data.datamodule import PoseDataModule
 from robustloc.data.layout import read_sequence
 from robustloc.inference.checkpoint import CONFIG_KEY
 from robustloc.models import RobustLoc
+from robustloc.training.checkpoint_io import AtomicCheckpointIO
 from robustloc.training.lightning_cli import RobustLocCLI, main, run_cli
 from robustloc.training.module import RobustLocModule
 
@@ -116,6 +117,12 @@ def test_the_rotation_is_the_network_s_alone(tiny_root, tmp_path):
     with pytest.raises(SystemExit):
         RobustLocCLI(RobustLocModule, PoseDataModule, args=[*cli_args, "--data.rotation", "quat"],
                      run=False, auto_configure_optimizers=False)
+
+
+def test_the_cli_trainer_writes_checkpoints_atomically(tiny_root, tmp_path):
+    cli = RobustLocCLI(RobustLocModule, PoseDataModule, run=False, auto_configure_optimizers=False,
+                       args=["--config", str(_config(tiny_root, tmp_path))])
+    assert type(cli.trainer.strategy.checkpoint_io) is AtomicCheckpointIO
 
 
 def test_help_lists_every_option(capsys):

@@ -1,10 +1,9 @@
 """Callbacks: ``last.ckpt``, the latest state, every few steps, at the end and on a crash, Ctrl-C
-or NaN loss, written atomically; TUM files of predictions; attention statistics in training."""
+or NaN loss; TUM files of predictions; attention statistics in training."""
 
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import threading
 from collections.abc import Callable, Sequence
@@ -13,21 +12,19 @@ from typing import Any
 
 import lightning.pytorch as pl
 import torch
-from lightning.fabric.plugins import TorchCheckpointIO
 from lightning.pytorch.callbacks import BasePredictionWriter, Callback, ModelCheckpoint
 from lightning.pytorch.trainer.states import TrainerFn
 from lightning.pytorch.utilities import rank_zero_info
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
-from robustloc.atomic import atomic_path
 from robustloc.data.dataset import sequence_seconds
 from robustloc.data.sampling import ResumableLoader
 from robustloc.models.diffusion import GraphAttention
+from robustloc.training.checkpoint_io import CheckpointWriteError, remove_stale_temporaries
 from robustloc.trajectory import rows_by_sequence, write_trajectories
 
-__all__ = ["AtomicCheckpointIO", "CheckpointWriteError", "LastCheckpointOnException",
-           "LatestCheckpoint", "Preempted", "TUMPredictionWriter", "preempting_signal",
-           "use_atomic_checkpoint_io"]
+__all__ = ["LastCheckpointOnException", "LatestCheckpoint", "Preempted", "TUMPredictionWriter",
+           "preempting_signal"]
 
 
 class Preempted(SIGTERMException):
@@ -50,73 +47,17 @@ def preempting_signal(exc: BaseException) -> signal.Signals | None:
     return None
 
 
-class CheckpointWriteError(RuntimeError):
-    """A checkpoint could not be written; the message is one line naming the file."""
-
-
-def _free_space(folder: Path) -> str:
-    try:
-        return f"{shutil.disk_usage(folder).free / 2**20:.1f} MiB free"
-    except OSError:
-        return "free space unknown"
-
-
-def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
-    """Remove the temporary checkpoints (``.<name>.ckpt.<random>.tmp.ckpt``, see
-    :func:`~robustloc.atomic.atomic_path`) that a writer killed mid-write left in ``folder``;
-    the removed paths. Only for a folder no other process writes (the run folder is locked)."""
-    folder = Path(folder)
-    stale = sorted(folder.glob(".*.ckpt.*.tmp.ckpt")) if folder.is_dir() else []
-    for path in stale:
-        path.unlink(missing_ok=True)
-    if stale:
-        rank_zero_info(f"robustloc: removed {len(stale)} unfinished checkpoint write(s) of a "
-                       f"killed run from {folder}")
-    return stale
-
-
-class AtomicCheckpointIO(TorchCheckpointIO):
-    """``torch.save`` to a temporary file beside the checkpoint, then a rename onto it: a reader
-    (or a resume after ``kill -9``) sees the previous checkpoint or the complete new one.
-    Lightning's own writer stages the file in the system temporary folder (a copy, not a rename,
-    across file systems) and ignores a permission error at the final move, so an unwritable
-    checkpoint folder went unnoticed; here any failure raises :class:`CheckpointWriteError`
-    naming the file and the free space, and the temporary file is removed. ``torch.save``
-    reports a failed write (a full disk, a file size limit) as a ``RuntimeError``, not an
-    ``OSError``, so both count as a failed write."""
-
-    def save_checkpoint(self, checkpoint: dict[str, Any], path: str | os.PathLike,
-                        storage_options: Any | None = None) -> None:
-        if storage_options is not None:
-            raise TypeError("AtomicCheckpointIO.save_checkpoint takes no storage_options")
-        try:
-            with atomic_path(path) as tmp:
-                torch.save(checkpoint, tmp)
-        except (OSError, RuntimeError) as exc:
-            reason = (exc.strerror if isinstance(exc, OSError) else None) or " ".join(
-                str(exc).split()) or type(exc).__name__
-            raise CheckpointWriteError(
-                f"{path}: cannot write the checkpoint ({reason}; "
-                f"{_free_space(Path(path).parent)})") from None
-
-
-def use_atomic_checkpoint_io(trainer: pl.Trainer) -> None:
-    """Give the trainer :class:`AtomicCheckpointIO` unless it was given another writer than
-    Lightning's default."""
-    strategy = trainer.strategy
-    if type(strategy.checkpoint_io) is TorchCheckpointIO:
-        strategy.checkpoint_io = AtomicCheckpointIO()
-
-
 class LatestCheckpoint(ModelCheckpoint):
     """``<dirpath>/<filename>.ckpt``: the latest training state, rewritten every
     ``every_n_train_steps`` optimiser steps and at the end of ``fit``, whatever the best model.
 
     A second ``ModelCheckpoint`` beside the one that keeps the best model, so that the latest
     state never waits for a new best. A ``kill -9`` loses at most ``every_n_train_steps`` steps.
-    Each write is atomic (:class:`AtomicCheckpointIO`, installed at setup) and the file name is
-    fixed (no ``-v1`` versions), so a resume in place keeps rewriting the same file; temporary
-    files of a writer killed mid-write are removed at setup.
+    Each write is atomic with the trainer's
+    :class:`~robustloc.training.checkpoint_io.AtomicCheckpointIO` plugin (every ``conf/trainer``
+    config and the Lightning CLI give it) and the file name is fixed (no ``-v1`` versions), so a
+    resume in place keeps rewriting the same file; temporary files of a writer killed mid-write
+    are removed at setup.
 
     A save at a step whose validation follows (the periodic one at the end of an epoch) is taken
     again after that validation: the best checkpoint it names may since have been replaced, and
@@ -138,7 +79,6 @@ class LatestCheckpoint(ModelCheckpoint):
 
     def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
         super().setup(trainer, pl_module, stage)
-        use_atomic_checkpoint_io(trainer)
         # After every other checkpoint callback, so that a save after validation names the best
         # checkpoint that validation just chose.
         callbacks = trainer.callbacks
@@ -226,7 +166,6 @@ class LastCheckpointOnException(Callback):
 
     def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
         self._start_step = None
-        use_atomic_checkpoint_io(trainer)
 
     def on_train_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         self._start_step = trainer.global_step

@@ -110,6 +110,10 @@ class RobustLocCLI(LightningCLI):
             # CSV by default (Lightning's own default is TensorBoard when it is installed).
             "trainer.logger": {"class_path": "lightning.pytorch.loggers.CSVLogger",
                                "init_args": {"save_dir": "."}},
+            # The trainer configs' writer: a temporary file, then a rename; a failed write is one
+            # line naming the file.
+            "trainer.plugins": [{"class_path": "robustloc.training.checkpoint_io."
+                                               "AtomicCheckpointIO"}],
         })
         parser.add_lightning_class_args(LatestCheckpoint, "last_checkpoint")
         parser.add_lightning_class_args(LastCheckpointOnException, "last_on_exception")

@@ -57,12 +57,12 @@ from robustloc.inference.checkpoint import DATA_KEYS, checkpoint_config
 from robustloc.inference.recording import import_rerun, record_test_trajectories
 from robustloc.metrics import is_metric_key
 from robustloc.training.callbacks import (
-    CheckpointWriteError,
     LastCheckpointOnException,
     LatestCheckpoint,
     Preempted,
     preempting_signal,
 )
+from robustloc.training.checkpoint_io import CheckpointWriteError
 from robustloc.training.console import quiet_lightning_logs
 from robustloc.training.eval_config import with_checkpoint_config
 from robustloc.training.mean_pose import scene_mean_pose_errors

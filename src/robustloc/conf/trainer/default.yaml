@@ -19,3 +19,7 @@ precision: 32-true
 deterministic: false
 benchmark: null
 fast_dev_run: false
+# Checkpoints written to a temporary file beside them, then renamed onto them; a failed write
+# is one line naming the file.
+plugins:
+  - _target_: robustloc.training.checkpoint_io.AtomicCheckpointIO
