@@ -1,12 +1,19 @@
-"""Shared command-line spellings: deprecated aliases and lists written either way."""
+"""Shared command-line spellings: deprecated aliases, lists written either way, the argument set
+of the commands that read checkpoints."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import pytest
 
-from robustloc.options import ListAction, add_deprecated
+from robustloc.options import (
+    ListAction,
+    add_checkpoint_arguments,
+    add_deprecated,
+    named_checkpoints,
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -42,3 +49,36 @@ def test_list_items_are_converted_after_the_split(capsys):
     with pytest.raises(SystemExit) as info:
         _parser().parse_args(["--severities", "1,x"])
     assert info.value.code == 2 and "--severities" in capsys.readouterr().err
+
+
+CHECKPOINT_OPTIONS = {"--checkpoint", "--config", "--name", "--root", "--scene", "--sequences",
+                      "--device"}
+
+
+def _checkpoint_options(parser: argparse.ArgumentParser) -> dict[str, tuple]:
+    return {a.option_strings[0]: (type(a).__name__, a.help, a.required, a.default)
+            for a in parser._actions if set(a.option_strings) & CHECKPOINT_OPTIONS}
+
+
+def test_the_commands_that_read_checkpoints_take_one_argument_set():
+    from robustloc.inference import robustness_cli, salience_cli, stream_cli
+
+    several = _checkpoint_options(robustness_cli._parser())
+    assert set(several) == CHECKPOINT_OPTIONS
+    assert _checkpoint_options(salience_cli._parser()) == several
+    single = _checkpoint_options(stream_cli._parser())
+    assert set(single) == {"--checkpoint", "--config", "--device"}
+    assert single["--device"] == several["--device"]
+
+
+def test_each_checkpoint_is_named_and_paired_with_its_config():
+    parser = argparse.ArgumentParser(prog="cmd")
+    add_checkpoint_arguments(parser, several=True)
+    two = ["--checkpoint", "runs/a/checkpoints/last.ckpt", "--checkpoint", "b.ckpt"]
+    args = parser.parse_args([*two, "--config", "x.yaml", "--config", "y.yaml"])
+    assert named_checkpoints(args) == [("a", Path("runs/a/checkpoints/last.ckpt"), "x.yaml"),
+                                       ("b", Path("b.ckpt"), "y.yaml")]
+    args = parser.parse_args([*two, "--name", "mine", "--name", "theirs"])
+    assert [name for name, _, _ in named_checkpoints(args)] == ["mine", "theirs"]
+    with pytest.raises(ValueError, match=r"^--name: give one per --checkpoint \(2\), got 1$"):
+        named_checkpoints(parser.parse_args([*two, "--name", "mine"]))

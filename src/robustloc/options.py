@@ -4,6 +4,7 @@ The commands name a concept alike (``--out`` for what they write, ``--sweeps`` f
 sweeps, ``--n-frames`` for the window, ``--checkpoint`` for a robustloc ``.ckpt``); an older
 spelling stays accepted with a one-line notice (:func:`add_deprecated`). A list option takes its
 items space- or comma-separated, ``--sequences a b`` or ``--sequences a,b`` (:class:`ListAction`).
+The commands that read checkpoints share one argument set (:func:`add_checkpoint_arguments`).
 """
 
 from __future__ import annotations
@@ -11,9 +12,11 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
-__all__ = ["ListAction", "add_deprecated", "positive_int"]
+__all__ = ["ListAction", "add_checkpoint_arguments", "add_deprecated", "checkpoint_device",
+           "model_name", "named_checkpoints", "positive_int"]
 
 
 class _Deprecated(argparse.Action):
@@ -67,3 +70,60 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"a positive integer expected, got {value}")
     return value
+
+
+def add_checkpoint_arguments(parser: argparse.ArgumentParser, *, several: bool = False,
+                             test_data: bool = False) -> None:
+    """The arguments of a command that reads robustloc checkpoints: ``--checkpoint`` and its
+    ``--config`` (repeated, each with a ``--name``, when ``several``); with ``test_data`` the
+    prepared test data in place of the checkpoint's (``--root``, ``--scene``, ``--sequences``);
+    and ``--device`` (``None`` when not given: :func:`checkpoint_device` picks one)."""
+    if several:
+        parser.add_argument("--checkpoint", action="append", required=True,
+                            help="a .ckpt written by robustloc (repeat for several models)")
+        parser.add_argument("--config", action="append",
+                            help="a network config per --checkpoint, in order, instead of the "
+                            "one it records")
+        parser.add_argument("--name", action="append",
+                            help="a label per --checkpoint (default: the run folder's name)")
+    else:
+        parser.add_argument("--checkpoint", required=True, help="a .ckpt written by robustloc")
+        parser.add_argument("--config", help="a config of the network instead of the one the "
+                            "checkpoint records (a run's config.yaml, or RobustLoc arguments)")
+    if test_data:
+        parser.add_argument("--root", help="prepared data root (default: the checkpoint's)")
+        parser.add_argument("--scene", help="prepared scene (default: the checkpoint's)")
+        parser.add_argument("--sequences", action=ListAction,
+                            help="test sequences, space- or comma-separated (default: the "
+                            "checkpoint's)")
+    parser.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
+
+
+def checkpoint_device(device: str | None) -> str:
+    """``device`` as given, else ``"cuda"`` when available, else ``"cpu"``."""
+    if device is not None:
+        return device
+    import torch  # only once parsed, so that --help and a bad option answer without torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def model_name(checkpoint: Path) -> str:
+    """The run folder's name (the folder above ``checkpoints/``), else the checkpoint's stem."""
+    checkpoint = checkpoint.resolve()
+    parent = checkpoint.parent
+    return parent.parent.name if parent.name == "checkpoints" else checkpoint.stem
+
+
+def named_checkpoints(args: argparse.Namespace) -> list[tuple[str, Path, str | None]]:
+    """``(name, checkpoint, config)`` per ``--checkpoint`` of
+    :func:`add_checkpoint_arguments` ``(several=True)``; names default to :func:`model_name`.
+    ``ValueError`` where ``--config`` or ``--name`` are not one per ``--checkpoint``."""
+    checkpoints = [Path(c) for c in args.checkpoint]
+    for flag, values in (("--config", args.config), ("--name", args.name)):
+        if values and len(values) != len(checkpoints):
+            raise ValueError(f"{flag}: give one per --checkpoint ({len(checkpoints)}), got "
+                             f"{len(values)}")
+    names = args.name or [model_name(c) for c in checkpoints]
+    configs = args.config or [None] * len(checkpoints)
+    return list(zip(names, checkpoints, configs, strict=True))

@@ -24,8 +24,6 @@ import math
 import sys
 from pathlib import Path
 
-import torch
-
 from robustloc.atomic import atomic_write
 from robustloc.data.corruptions import DEFAULT_KINDS, parse_kinds
 from robustloc.inference.checkpoint import build_test_dataset, load_checkpoint
@@ -36,19 +34,18 @@ from robustloc.inference.robustness import (
     plot_curves,
 )
 from robustloc.inference.sequence import NonFiniteOutputError
-from robustloc.options import ListAction
+from robustloc.options import (
+    ListAction,
+    add_checkpoint_arguments,
+    checkpoint_device,
+    model_name,
+    named_checkpoints,
+)
 
-__all__ = ["main", "model_name"]
+__all__ = ["main"]
 
 MCE_METRICS = ("t_median", "r_median")
 _UNITS = {"t": "m", "r": "deg"}
-
-
-def model_name(checkpoint: Path) -> str:
-    """The run folder's name (the folder above ``checkpoints/``), else the checkpoint's stem."""
-    checkpoint = checkpoint.resolve()
-    parent = checkpoint.parent
-    return parent.parent.name if parent.name == "checkpoints" else checkpoint.stem
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -56,21 +53,11 @@ def _parser() -> argparse.ArgumentParser:
         prog="robustloc-robustness",
         description="Pose errors per corruption and severity (ImageNet-C protocol) and the mean "
                     "corruption error against a reference model.")
-    p.add_argument("--checkpoint", action="append", required=True,
-                   help="a .ckpt written by robustloc (repeat for several models)")
-    p.add_argument("--config", action="append",
-                   help="a network config per --checkpoint, in order, instead of the one "
-                   "it records")
-    p.add_argument("--name", action="append",
-                   help="a label per --checkpoint (default: the run folder's name)")
+    add_checkpoint_arguments(p, several=True, test_data=True)
     p.add_argument("--reference", help="the reference model's checkpoint for mCE (evaluated too "
                                        "if it is not one of --checkpoint)")
     p.add_argument("--reference-config", help="a network config of the reference instead of "
                    "the one it records")
-    p.add_argument("--root", help="prepared data root (default: the checkpoint's)")
-    p.add_argument("--scene", help="prepared scene (default: the checkpoint's)")
-    p.add_argument("--sequences", action=ListAction,
-                   help="test sequences, space- or comma-separated (default: the checkpoint's)")
     p.add_argument("--corruptions", action=ListAction, default=list(DEFAULT_KINDS),
                    help="kinds, space- or comma-separated, 'default', 'all', or 'none' (clean "
                         f"only); default: {' '.join(DEFAULT_KINDS)}")
@@ -79,7 +66,6 @@ def _parser() -> argparse.ArgumentParser:
                         "always measured)")
     p.add_argument("--seed", type=int, default=0, help="corruption seed (default 0)")
     p.add_argument("--out", default="robustness", help="output folder (default: robustness/)")
-    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--frame-batch", type=int, default=32)
     p.add_argument("--window-batch", type=int, default=32)
     p.add_argument("--num-workers", type=int, default=0,
@@ -89,14 +75,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _models(args) -> list[tuple[str, Path, str | None]]:
-    checkpoints = [Path(c) for c in args.checkpoint]
-    for flag, values in (("--config", args.config), ("--name", args.name)):
-        if values and len(values) != len(checkpoints):
-            raise ValueError(f"{flag}: give one per --checkpoint ({len(checkpoints)}), got "
-                             f"{len(values)}")
-    configs = args.config or [None] * len(checkpoints)
-    names = args.name or [model_name(c) for c in checkpoints]
-    models = list(zip(names, checkpoints, configs, strict=True))
+    models = named_checkpoints(args)
     if args.reference:
         ref = Path(args.reference)
         if ref.resolve() not in {c.resolve() for _, c, _ in models}:
@@ -148,8 +127,9 @@ def main(argv: list[str] | None = None) -> int:
         models = _models(args)
         sequences = args.sequences or None
         loaded = []
+        device = checkpoint_device(args.device)
         for name, ckpt, cfg in models:
-            model = load_checkpoint(ckpt, cfg, args.device)
+            model = load_checkpoint(ckpt, cfg, device)
             dataset, described = build_test_dataset(model, args.root, args.scene, sequences)
             loaded.append((name, ckpt, model, dataset, described))
     except (OSError, ValueError) as err:

@@ -23,13 +23,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from robustloc.atomic import atomic_write
 from robustloc.data.images import save_png
 from robustloc.data.synthetic.labels import CLASSES, render_labels
 from robustloc.inference.checkpoint import build_test_dataset, load_checkpoint
-from robustloc.inference.robustness_cli import model_name
 from robustloc.inference.salience import (
     METHOD,
     class_shares,
@@ -38,7 +36,7 @@ from robustloc.inference.salience import (
     overlay,
     unnormalise,
 )
-from robustloc.options import ListAction
+from robustloc.options import add_checkpoint_arguments, checkpoint_device, named_checkpoints
 
 __all__ = ["main", "share_table"]
 
@@ -65,16 +63,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="robustloc-salience",
         description="Salience maps (gradient x input) of trained checkpoints, as overlays, and "
                     "each class's share of the salience on synthetic scenes.")
-    p.add_argument("--checkpoint", action="append", required=True,
-                   help="a .ckpt written by robustloc (repeat for several models)")
-    p.add_argument("--config", action="append",
-                   help="a network config per --checkpoint, in order, instead of the one "
-                   "it records")
-    p.add_argument("--name", action="append", help="a label per --checkpoint")
-    p.add_argument("--root", help="prepared data root (default: the checkpoint's)")
-    p.add_argument("--scene", help="prepared scene (default: the checkpoint's)")
-    p.add_argument("--sequences", action=ListAction,
-                   help="test sequences, space- or comma-separated (default: the checkpoint's)")
+    add_checkpoint_arguments(p, several=True, test_data=True)
     p.add_argument("--frames", type=int, default=8,
                    help="test frames to score, evenly spaced (default 8)")
     p.add_argument("--batch", type=int, default=4, help="windows per backward pass")
@@ -83,7 +72,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-labels", action="store_true",
                    help="overlays only, no class table (also for non-synthetic data)")
     p.add_argument("--out", default="salience", help="output folder (default: salience/)")
-    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     return p
 
 
@@ -110,22 +98,20 @@ def _render_missing(dataset, items: np.ndarray, cache: dict, trajectory_dir: str
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``robustloc-salience``; returns the exit status."""
     args = _parser().parse_args(argv)
+    import torch  # not at the top: parsing the command line needs no torch
+
     out = Path(args.out)
     try:
         if args.frames < 1 or args.batch < 1:
             raise ValueError("--frames and --batch: expected positive integers")
-        checkpoints = [Path(c) for c in args.checkpoint]
-        for flag, values in (("--config", args.config), ("--name", args.name)):
-            if values and len(values) != len(checkpoints):
-                raise ValueError(f"{flag}: give one per --checkpoint ({len(checkpoints)}), got "
-                                 f"{len(values)}")
-        names = args.name or [model_name(c) for c in checkpoints]
-        configs = args.config or [None] * len(checkpoints)
+        models = named_checkpoints(args)
+        names = [name for name, _, _ in models]
         sequences = args.sequences or None
+        device = checkpoint_device(args.device)
         raw_labels: dict[tuple[str, int], np.ndarray] = {}
         shares, frames_used = {}, []
-        for name, ckpt, cfg in zip(names, checkpoints, configs, strict=True):
-            loaded = load_checkpoint(ckpt, cfg, args.device)
+        for name, ckpt, cfg in models:
+            loaded = load_checkpoint(ckpt, cfg, device)
             dataset, described = build_test_dataset(loaded, args.root, args.scene, sequences)
             items = np.unique(np.linspace(0, len(dataset) - 1, args.frames).round().astype(int))
             labelled = not args.no_labels and all(_is_synthetic(s) for s in dataset.sequences)
@@ -155,8 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError, KeyError) as err:
         print(f"robustloc-salience: {err}", file=sys.stderr)
         return 2
-    record = {"method": METHOD, "frames": frames_used, "checkpoints": dict(
-        zip(names, map(str, checkpoints), strict=True)), "class_shares": shares}
+    record = {"method": METHOD, "frames": frames_used,
+              "checkpoints": {name: str(ckpt) for name, ckpt, _ in models},
+              "class_shares": shares}
     atomic_write(out / "salience.json", json.dumps(record, indent=2) + "\n")
     if shares:
         atomic_write(out / "salience.md", f"Method: {METHOD}; {len(frames_used)} frames.\n\n"

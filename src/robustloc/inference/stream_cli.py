@@ -21,7 +21,6 @@ import argparse
 import sys
 
 import numpy as np
-import torch
 
 from robustloc.data.transforms import FrameTransform
 from robustloc.inference.checkpoint import load_checkpoint
@@ -29,7 +28,12 @@ from robustloc.inference.recording import StreamRecording
 from robustloc.inference.sequence import NonFiniteOutputError
 from robustloc.inference.sources import iter_frames, timestamp_seconds
 from robustloc.inference.streaming import WINDOWS, StreamingLocalizer
-from robustloc.options import add_deprecated, positive_int
+from robustloc.options import (
+    add_checkpoint_arguments,
+    add_deprecated,
+    checkpoint_device,
+    positive_int,
+)
 from robustloc.trajectory import format_tum, write_tum
 
 __all__ = ["main"]
@@ -39,9 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="robustloc-stream",
         description="Localise a folder of images or a video frame by frame; write a TUM file.")
-    p.add_argument("--checkpoint", required=True, help="a .ckpt written by robustloc")
-    p.add_argument("--config", help="a config of the network instead of the one the checkpoint "
-                                    "records (a run's config.yaml, or RobustLoc arguments)")
+    add_checkpoint_arguments(p)
     p.add_argument("--input", required=True,
                    help="a folder of images (ordered by integer name or natural order) or a video")
     p.add_argument("--out", help="TUM trajectory file to write (required)")
@@ -56,7 +58,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--image-size", type=positive_int,
                    help="shorter side after resizing (default: the checkpoint's)")
     p.add_argument("--crop-size", type=positive_int, help="centre crop (default: the checkpoint's)")
-    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--live", action="store_true", help="print each pose (TUM line) when emitted")
     p.add_argument("--rerun", metavar="OUT.rrd",
                    help="also write a rerun recording: each frame, the estimated and (for a "
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is None:
         parser.error("the following arguments are required: --out")
     try:
-        loaded = load_checkpoint(args.checkpoint, args.config, args.device)
+        loaded = load_checkpoint(args.checkpoint, args.config, checkpoint_device(args.device))
         window = loaded.window(n_frames=args.n_frames, skip=args.skip,
                                image_size=args.image_size, crop_size=args.crop_size)
         n_frames, skip = window["n_frames"], window["skip"]
