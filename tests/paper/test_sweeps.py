@@ -20,14 +20,14 @@ from PIL import Image
 from robustloc.data.layout import image_path, write_sequence_meta
 from robustloc.data.poses import write_prepared_poses
 from robustloc.data.splits import PAPER_SPLITS
-from robustloc.paper import published, render, reproduce, speed, tables
+from robustloc.paper import plan, published, render, reproduce, speed, tables
 from robustloc.paper.published import SCALES, SCENES, SWEEP_SCENES, TABLES
 from robustloc.paper.sweeps import SweepResults
 from robustloc.training.configs import CONFIG_DIR
 from tests.helpers import errors, write_run
 
 EXPERIMENTS = reproduce.EXPERIMENTS
-SWEEPS = published.sweep_names()
+SWEEPS = plan.sweep_names()
 
 
 def sweep_file(scale: str, sweep: str) -> Path:
@@ -59,12 +59,12 @@ def test_sweep_params_are_exactly_the_cells_the_tables_read(scale, sweep):
     """A sweep config's own product of values is exactly the runs of that sweep that set only
     its keys (RobustLoc's, every seed included); the others (a baseline with its window size,
     a control with one more override) are launched per group."""
-    if not published.sweep_cells(sweep, scale):
+    if not plan.sweep_cells(sweep, scale):
         pytest.skip(f"no {sweep} sweep at the {scale} scale")
     params = sweep_params(scale, sweep)
-    assert set(params) <= set(published.sweep_keys(sweep, scale))
+    assert set(params) <= set(plan.sweep_keys(sweep, scale))
     jobs = [dict(zip(params, combo, strict=True)) for combo in itertools.product(*params.values())]
-    runs = published.sweep_runs(sweep, scale)
+    runs = plan.sweep_runs(sweep, scale)
     own = [r for r in runs if set(r) == set(params)]
     if not own:
         assert not params
@@ -96,7 +96,7 @@ def test_retrieval_reads_the_robustloc_run_of_its_own_cell(scale):
     # sweep's run of the same data (and seed).
     path = OmegaConf.to_container(cfg, resolve=False)["ckpt_path"]
     assert path.endswith(f"/{scale}/perturbed/data=${{hydra:runtime.choices.data}}{seed}")
-    assert {"data": cfg.hydra.runtime.choices.data} in published.sweep_cells("perturbed", scale)
+    assert {"data": cfg.hydra.runtime.choices.data} in plan.sweep_cells("perturbed", scale)
     assert reproduce.sweep_command(scale, "retrieval", {}, "basic", [])[2] == (
         "robustloc.training.retrieval")
 
@@ -126,7 +126,7 @@ def test_cpu_scale_is_procedural_64px_pretrained_resnet18_fixed_steps_and_seeds(
 @pytest.mark.parametrize("scale", SCALES)
 @pytest.mark.parametrize("sweep", SWEEPS)
 def test_every_sweep_composes_with_the_training_app_on_the_tables_scene(scale, sweep):
-    if not published.sweep_cells(sweep, scale):
+    if not plan.sweep_cells(sweep, scale):
         pytest.skip(f"no {sweep} sweep at the {scale} scale")
     cfg = compose_sweep(scale, sweep)
     choices = cfg.hydra.runtime.choices
@@ -330,7 +330,7 @@ def test_one_cell_of_each_table_runs_through_the_sweep_machinery(tmp_path, table
     filled = render.fill(TABLES[table], results)
     assert filled.filled >= 1, filled.notes
     assert reproduce.pending_cells(sweep, "smoke", results) == [
-        c for c in published.sweep_cells(sweep, "smoke") if c != cell]
+        c for c in plan.sweep_cells(sweep, "smoke") if c != cell]
 
 
 def test_reproduce_dry_run_launches_only_missing_cells(tmp_path, capsys):

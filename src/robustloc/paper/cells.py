@@ -22,7 +22,8 @@ import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from robustloc.paper.published import BenchCell, Cell, RunCell, Scale, seeds_of
+from robustloc.paper.plan import seeds_of
+from robustloc.paper.published import BenchCell, Cell, RunCell, Scale
 from robustloc.paper.sweeps import Missing, RunInfo, format_seeds
 
 #: Version of the file's layout (1: without ``weights`` and ``runs``).

@@ -16,7 +16,8 @@ import torch
 
 from robustloc.curves import Curve
 from robustloc.metrics import frame_errors
-from robustloc.paper.published import PaperTable, RunCell, seeds_of
+from robustloc.paper.plan import seeds_of
+from robustloc.paper.published import PaperTable, RunCell
 from robustloc.paper.sweeps import Missing, SweepResults
 from robustloc.trajectory import read_trajectory_pairs
 

@@ -32,6 +32,7 @@ from robustloc.paper.compare import (
     paired,
 )
 from robustloc.paper.curves import table_curves
+from robustloc.paper.plan import seeds_of
 from robustloc.paper.published import (
     METRIC_KEYS,
     OURS_LABEL,
@@ -46,7 +47,6 @@ from robustloc.paper.published import (
     Row,
     RunCell,
     Scale,
-    seeds_of,
 )
 from robustloc.paper.sweeps import (
     Missing,

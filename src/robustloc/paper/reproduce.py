@@ -39,7 +39,7 @@ from omegaconf import OmegaConf
 
 from robustloc.atomic import atomic_write
 from robustloc.models.backbone import DEFAULT_PRETRAINED_DIR
-from robustloc.paper import published, render
+from robustloc.paper import plan, published, render
 from robustloc.paper.provenance import code_version, platform
 from robustloc.paper.published import SCALES, RunCell, Scale
 from robustloc.paper.sweeps import RunRecord, SweepResults
@@ -107,8 +107,8 @@ def data_config(name: str, experiments: Path = EXPERIMENTS) -> dict:
 def data_configs(scale: Scale) -> list[str]:
     """Every data config that the sweeps of ``scale`` read, in table order."""
     names: list[str] = []
-    for sweep in published.sweep_names():
-        for cell in published.sweep_cells(sweep, scale):
+    for sweep in plan.sweep_names():
+        for cell in plan.sweep_cells(sweep, scale):
             name = cell.get("data") or published.SCENES[published.SWEEP_SCENES[sweep]][scale]
             if name not in names:
                 names.append(name)
@@ -195,7 +195,7 @@ def pending_cells(sweep: str, scale: Scale, results: SweepResults) -> list[dict[
     """The runs of ``sweep`` (a cell's overrides, with ``seed`` where runs repeat) that have not
     finished yet."""
     out = []
-    for job in published.sweep_runs(sweep, scale):
+    for job in plan.sweep_runs(sweep, scale):
         select = {k: v for k, v in job.items() if k != "seed"}
         run = results.find(RunCell(sweep, {scale: select}, "mean"), job.get("seed"))
         if not (isinstance(run, RunRecord) and run.status == "ok" and run.test):
@@ -297,7 +297,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "go to <root>/<scale>/<sweep>/")
     parser.add_argument("--out", type=Path, default=None,
                         help="where the tables go (default: tables/<scale>)")
-    parser.add_argument("--only", action="append", choices=published.sweep_names(), metavar="SWEEP",
+    parser.add_argument("--only", action="append", choices=plan.sweep_names(), metavar="SWEEP",
                         help="run only this sweep (repeatable; the tables are still all written)")
     parser.add_argument("--launcher", default="basic",
                         help="Hydra launcher: basic (default), joblib, submitit_slurm, slurm_gpu")
@@ -343,9 +343,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if scale != "paper":
         env[DATA_ROOTS[scale][0]] = str(data_root)
     results = SweepResults(sweeps, scale)
-    for sweep in args.only or published.sweep_names():
+    for sweep in args.only or plan.sweep_names():
         todo = pending_cells(sweep, scale, results)
-        total = len(published.sweep_cells(sweep, scale))
+        total = len(plan.sweep_cells(sweep, scale))
         if not todo:
             print(f"[sweep] {scale}/{sweep}: all {total} cells finished, skipped", flush=True)
             continue

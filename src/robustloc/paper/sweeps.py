@@ -24,14 +24,13 @@ from pathlib import Path
 
 import yaml
 
+from robustloc.paper.plan import seeds_of, sweep_keys
 from robustloc.paper.published import (
     METRIC_KEYS,
     BenchCell,
     Cell,
     RunCell,
     Scale,
-    seeds_of,
-    sweep_keys,
 )
 
 
