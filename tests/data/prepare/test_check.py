@@ -19,7 +19,8 @@ from robustloc.data.prepare.cambridge import prepare_cambridge
 from robustloc.data.prepare.check import check_root, frame_offsets
 from robustloc.data.prepare.command import main as prepare_main
 from robustloc.data.prepare.fourseasons import prepare_fourseasons
-from robustloc.data.prepare.robotcar import prepare_reference, prepare_robotcar
+from robustloc.data.prepare.reference import prepare_reference
+from robustloc.data.prepare.robotcar import prepare_robotcar
 from robustloc.data.prepare.sevenscenes import prepare_sevenscenes
 from tests.data.prepare import test_cambridge, test_fourseasons, test_robotcar, test_sevenscenes
 

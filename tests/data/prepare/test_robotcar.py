@@ -17,13 +17,13 @@ from scipy.spatial.transform import Rotation
 
 from robustloc.data.layout import read_sequence, sequence_defect
 from robustloc.data.prepare.command import main as prepare_main
+from robustloc.data.prepare.reference import prepare_reference
 from robustloc.data.prepare.robotcar import (
     CameraModel,
     demosaic,
     extrapolate_poses,
     ins_to_poses,
     interpolate_poses,
-    prepare_reference,
     prepare_robotcar,
     read_ins,
 )

@@ -160,7 +160,7 @@ def _prepare(args: argparse.Namespace) -> None:
         prepare_cambridge(args.raw, args.root, args.scenes, args.image_size, args.workers,
                           progress)
     elif args.source == "reference":
-        from robustloc.data.prepare.robotcar import prepare_reference
+        from robustloc.data.prepare.reference import prepare_reference
 
         prepare_reference(args.images, args.poses, args.root, args.scene, args.sequences,
                           args.image_size, args.image_folder, args.drop_trailing_images,

@@ -180,6 +180,22 @@ def run_parallel(
         bar.close()
 
 
+def timestamped_pngs(folder: Path, layout: str) -> dict[int, Path]:
+    """``{timestamp: path}`` of the ``<timestamp>.png`` images in ``folder`` (other files are
+    ignored); ``FileNotFoundError`` naming ``layout`` (what was expected) without the folder,
+    ``ValueError`` naming a PNG whose name is not a timestamp."""
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: not found (expected {layout})")
+    images = {}
+    for p in folder.iterdir():
+        if p.suffix.lower() != ".png":
+            continue
+        if not p.stem.isdigit():
+            raise ValueError(f"{p}: expected images named <timestamp>.png")
+        images[int(p.stem)] = p
+    return images
+
+
 def list_raw_folders(raw_root: str | os.PathLike, marker: str, dataset: str) -> list[str]:
     """Sorted names of the folders under ``raw_root`` that hold a file ``marker``."""
     raw_root = Path(raw_root)
