@@ -1,4 +1,4 @@
-"""``robustloc-prepare synthetic ...`` and ``python -m robustloc.data.synthetic ...``."""
+"""``robustloc-prepare synthetic ...``: render the built-in synthetic world."""
 
 from __future__ import annotations
 
@@ -10,9 +10,12 @@ from pathlib import Path
 from robustloc.data.synthetic.scenes import SPLITS
 
 
-def build_parser(prog: str = "robustloc-prepare synthetic") -> argparse.ArgumentParser:
+PROG = "robustloc-prepare synthetic"
+
+
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog=prog,
+        prog=PROG,
         description="Render the built-in synthetic driving world into the prepared layout "
         "(<root>/<scene>/<sequence>/images, poses.txt, meta.json). Cached: finished sequences "
         "are kept; interrupted ones resume.",
@@ -102,15 +105,14 @@ def _figures(plan, folder: Path, args: argparse.Namespace) -> None:
         print(f"{path}: {path.stat().st_size / 1024:.0f} KB")
 
 
-def prepare_synthetic_cli(argv: list[str] | None = None, prog: str = "robustloc-prepare synthetic"
-                          ) -> int:  # fmt: skip
+def prepare_synthetic_cli(argv: list[str] | None = None) -> int:
     """Entry point of ``robustloc-prepare synthetic``; returns the exit status."""
-    args = build_parser(prog).parse_args(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     try:
         return run(args)
     except (OSError, ValueError, KeyError) as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted (run again to resume)", file=sys.stderr)
+        print(f"{PROG}: interrupted (run again to resume)", file=sys.stderr)
         return 130
