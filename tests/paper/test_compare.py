@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from robustloc.paper import sweeps as sweeps_module
 from robustloc.paper.compare import (
     EXPLORATORY,
     HIGHER,
@@ -29,7 +30,7 @@ from robustloc.paper.compare import (
 )
 from robustloc.paper.published import TABLES
 from robustloc.paper.render import MixedRuns, fill, to_markdown, write_tables
-from robustloc.paper.sweeps import SweepResults, mean_std
+from robustloc.paper.sweeps import SweepResults, mean_std, trunk_weights
 from tests.helpers import errors, write_run
 
 ROW = {"0": (5.0, 2.0), "1": (6.0, 2.5), "2": (7.0, 1.5)}
@@ -152,12 +153,16 @@ def test_mean_std_is_the_sample_standard_deviation():
     assert mean_std([4.5]) == "4.50"
 
 
+#: The cpu scale's base-model cell: the run of Table 3's control, in the perturbed sweep.
+CPU_BASE = {"data": "synth_loop", "ablation": "base"}
+
+
 def _ablation_fixture(tmp_path):
     sweeps = tmp_path / "cpu"
     base = {"0": 10.0, "1": 12.0}
     feature = {"0": 8.0, "1": 9.0}
     for seed in "01":
-        write_run(sweeps, "ablation", {"ablation": "base", "seed": seed}, scale="cpu",
+        write_run(sweeps, "perturbed", {**CPU_BASE, "seed": seed}, scale="cpu",
                   test=errors(base[seed], 4.0))
         write_run(sweeps, "ablation", {"ablation": "plus_feature_graph", "seed": seed},
                   scale="cpu", test=errors(feature[seed], 3.0 + int(seed)))
@@ -170,8 +175,9 @@ def test_cpu_tables_show_mean_std_and_the_paired_difference_of_each_row_to_the_o
     filled = fill(TABLES["ablation"], SweepResults(sweeps, "cpu"))
     md = to_markdown(filled)
     # base: t 10, 12 -> 11.00 ± 1.41; r 4, 4 -> 4.00 ± 0.00.
-    assert "| base model | 8.38 / 4.29 | 11.00 ± 1.41 / 4.00 ± 0.00 |" in md
-    assert "| + feature map graph | 7.01 / 3.86 | 8.50 ± 0.71 / 3.50 ± 0.71 |" in md
+    assert "| base model | 8.38 / 4.29 | 11.00 ± 1.41 / 4.00 ± 0.00 (2 of 5 seeds) |" in md
+    assert "| + feature map graph | 7.01 / 3.86 | 8.50 ± 0.71 / 3.50 ± 0.71 (2 of 5 seeds) |" \
+        in md
     # Paired: t -2, -3 -> -2.50 ± 0.71, t = -5, df 1: p = 1 - 2 atan(5) / pi = 0.126, within
     # noise; r -1, 0 -> -0.50 ± 0.71, t = -1: p 0.5. Exploratory tests (the declared primary
     # family is full - base, not run here): BH over the two, 0.126 x 2 / 1 and 0.5.
@@ -184,10 +190,10 @@ def test_cpu_tables_show_mean_std_and_the_paired_difference_of_each_row_to_the_o
 
 def test_a_missing_seed_is_said_in_the_cell(tmp_path):
     sweeps = tmp_path / "cpu"
-    write_run(sweeps, "ablation", {"ablation": "base", "seed": "0"}, scale="cpu",
+    write_run(sweeps, "perturbed", {**CPU_BASE, "seed": "0"}, scale="cpu",
               test=errors(10.0, 4.0))
     filled = fill(TABLES["ablation"], SweepResults(sweeps, "cpu"))
-    assert "| base model | 8.38 / 4.29 | 10.00 / 4.00 (1 of 2 seeds) |" in to_markdown(filled)
+    assert "| base model | 8.38 / 4.29 | 10.00 / 4.00 (1 of 5 seeds) |" in to_markdown(filled)
 
 
 def test_cells_json_holds_every_seed_value(tmp_path):
@@ -212,7 +218,7 @@ def _host(cpu: str = "Intel(R) Xeon(R) Processor", threads: int = 1) -> dict:
 def test_a_cell_from_two_hosts_is_refused_in_one_line(tmp_path, second):
     sweeps = tmp_path / "cpu"
     for seed, host in (("0", _host()), ("1", second)):
-        write_run(sweeps, "ablation", {"ablation": "base", "seed": seed}, scale="cpu",
+        write_run(sweeps, "perturbed", {**CPU_BASE, "seed": seed}, scale="cpu",
                   test=errors(10.0, 4.0), extra=host)
     with pytest.raises(MixedRuns) as info:
         write_tables(sweeps, tmp_path / "out", "cpu", ["ablation"])
@@ -224,7 +230,7 @@ def test_a_cell_from_two_hosts_is_refused_in_one_line(tmp_path, second):
 def test_a_table_from_two_hosts_is_refused_unless_allowed_and_then_says_so(tmp_path):
     sweeps = tmp_path / "cpu"
     for seed in "01":
-        write_run(sweeps, "ablation", {"ablation": "base", "seed": seed}, scale="cpu",
+        write_run(sweeps, "perturbed", {**CPU_BASE, "seed": seed}, scale="cpu",
                   test=errors(10.0, 4.0), extra=_host(threads=2))
         write_run(sweeps, "ablation", {"ablation": "plus_feature_graph", "seed": seed},
                   scale="cpu", test=errors(8.0, 3.0), extra=_host(threads=1))
@@ -237,10 +243,30 @@ def test_a_table_from_two_hosts_is_refused_unless_allowed_and_then_says_so(tmp_p
             and "Intel(R) Xeon(R) Processor, 1 torch thread: + feature map graph" in md)
 
 
-def test_a_cell_from_two_trunk_weights_is_refused(tmp_path):
+def test_the_trunk_is_part_of_a_cells_key(tmp_path):
+    # Seed 0 of the base row twice: from the scale's pretrained trunk and with trunk=scratch (an
+    # override outside the sweep's keys). Each is its own cell; neither replaces the other.
+    sweeps = tmp_path / "cpu"
+    for weights, extra, t in (("synthetic", {}, 3.0), ("none", {"trunk": "scratch"}, 9.0)):
+        run = write_run(sweeps, "perturbed", {**CPU_BASE, "seed": "0", **extra},
+                        scale="cpu", test=errors(t, 4.0), mtime=2_000.0 if extra else 1_000.0)
+        (run / ".hydra" / "config.yaml").write_text(f"model:\n  weights: {weights}\n")
+    cell = TABLES["ablation"].sections[0].rows[0].ours[0]
+    assert SweepResults(sweeps, "cpu").numbers(cell, "0")[0] == 3.0  # the sweep's own trunk
+    assert SweepResults(sweeps, "cpu", trunk_weights("scratch")).numbers(cell, "0")[0] == 9.0
+    missing = SweepResults(sweeps, "cpu", "imagenet").numbers(cell, "0")
+    assert "model.weights=imagenet" in missing.reason
+    md = to_markdown(fill(TABLES["ablation"], SweepResults(sweeps, "cpu", "none")))
+    assert "Every trunk started from random weights (trunk=scratch)." in md
+
+
+def test_a_cell_from_two_trunk_weights_is_refused(tmp_path, monkeypatch):
+    # Where the sweep configs cannot be composed (no experiments/ folder), runs are not told
+    # apart by their trunk, and a cell mixing two is refused.
+    monkeypatch.setattr(sweeps_module, "_compose_choices", lambda sweep_id: None)
     sweeps = tmp_path / "cpu"
     for seed, weights in (("0", "none"), ("1", "imagenet")):
-        run = write_run(sweeps, "ablation", {"ablation": "base", "seed": seed}, scale="cpu",
+        run = write_run(sweeps, "perturbed", {**CPU_BASE, "seed": seed}, scale="cpu",
                         test=errors(10.0, 4.0))
         (run / ".hydra" / "config.yaml").write_text(f"model:\n  weights: {weights}\n")
     with pytest.raises(MixedRuns, match="different trunk weights .imagenet, none."):
@@ -252,20 +278,43 @@ def test_the_rate_of_runs_that_learnt_nothing_and_the_cell_without_them(tmp_path
     constant = {"constant": {"all": errors(62.0, 21.0, 58.9, 14.7)}}
     # base: seed 0 learnt (t_median 3 m), seed 1 stayed near the constant (57 m >= 29.45 m).
     for seed, test in (("0", errors(10.0, 4.0, 3.0, 2.0)), ("1", errors(60.0, 6.0, 57.0, 3.0))):
-        write_run(sweeps, "ablation", {"ablation": "base", "seed": seed}, scale="cpu", test=test,
+        write_run(sweeps, "perturbed", {**CPU_BASE, "seed": seed}, scale="cpu", test=test,
                   extra={**constant, **_host()})
     for seed in "01":
         write_run(sweeps, "ablation", {"ablation": "plus_feature_graph", "seed": seed},
                   scale="cpu", test=errors(8.0, 3.0, 2.0, 1.0), extra=_host())
     filled = fill(TABLES["ablation"], SweepResults(sweeps, "cpu"))
     learnt = {label: (rate, texts) for label, rate, texts in filled.learnt}
-    assert learnt["base model"] == ("1 of 2 runs", ["10.00 / 4.00 (1 of 2 seeds)"])
+    assert learnt["base model"] == ("1 of 2 runs", ["10.00 / 4.00 (1 of 5 seeds)"])
     # No constant recorded: not judged.
     assert learnt["+ feature map graph"][0] == ("not judged (2 runs without a recorded own test "
                                                 "or constant)")
     md = to_markdown(filled)
-    assert "| base model | 1 of 2 runs | 10.00 / 4.00 (1 of 2 seeds) |" in md
+    assert "| base model | 1 of 2 runs | 10.00 / 4.00 (1 of 5 seeds) |" in md
     assert "Every run of this table: Intel(R) Xeon(R) Processor, 1 torch thread." in md
+
+
+def test_a_comparison_is_repeated_without_the_runs_that_learnt_nothing(tmp_path):
+    sweeps = tmp_path / "cpu"
+    constant = {"constant": {"all": errors(62.0, 21.0, 58.9, 14.7)}}
+    # Seed 1 of the base row stayed at the constant; the other rows' runs all learnt.
+    base = {"0": errors(10.0, 4.0, 3.0, 2.0), "1": errors(60.0, 6.0, 57.0, 3.0),
+            "2": errors(11.0, 4.0, 3.0, 2.0)}
+    for seed, test in base.items():
+        write_run(sweeps, "perturbed", {**CPU_BASE, "seed": seed}, scale="cpu", test=test,
+                  extra={**constant, **_host()})
+        write_run(sweeps, "ablation", {"ablation": "plus_feature_graph", "seed": seed},
+                  scale="cpu", test=errors(8.0, 3.0, 2.0, 1.0), extra={**constant, **_host()})
+    filled = fill(TABLES["ablation"], SweepResults(sweeps, "cpu"))
+    lines = dict(filled.comparisons)
+    label = "+ feature map graph − base model"
+    # With every seed: t_mean differences -2, -52, -3; without seed 1: -2, -3 (hand computed).
+    assert lines[label][0].startswith("-19.00 ± 28.58")
+    assert lines[f"{label}, runs that learnt something"][0].startswith("-2.50 ± 0.71")
+    assert "/ -1.00 ± 0.00" in lines[f"{label}, runs that learnt something"][0]
+    # Only a comparison that lost a run gets the second line.
+    assert [k for k in lines if k.endswith(", runs that learnt something")] == [
+        f"{label}, runs that learnt something"]
 
 
 def test_tables_from_cells_json_are_the_tables_from_the_sweeps(tmp_path):

@@ -117,9 +117,13 @@ def test_cpu_scale_is_procedural_64px_pretrained_resnet18_fixed_steps_and_seeds(
         assert list(compose_sweep("cpu", "perturbed", [f"model={model}"]).loss.init) == [0.0] * 4
         assert list(compose_sweep("smoke", "perturbed", [f"model={model}"]).loss.init) == [
             0.0, -3.0, 0.0, -3.0]  # the paper's elsewhere
-    assert sweep_params("cpu", "perturbed")["seed"] == list(published.SEEDS["cpu"]) == ["0", "1",
-                                                                                         "2"]
-    assert sweep_params("cpu", "ablation")["seed"] == ["0", "1"]
+    five, three = ["0", "1", "2", "3", "4"], ["0", "1", "2"]
+    assert sweep_params("cpu", "perturbed")["seed"] == list(published.SEEDS["cpu"]) == five
+    for sweep in ("ablation", "retrieval"):
+        assert sweep_params("cpu", sweep)["seed"] == five
+    for sweep in ("graph", "rotation", "perturbed_noisy"):
+        assert sweep_params("cpu", sweep)["seed"] == list(published.seeds_of(sweep, "cpu")) \
+            == three
     assert cfg.hydra.sweep.dir.endswith("/cpu/perturbed")
 
 
@@ -339,7 +343,7 @@ def test_reproduce_dry_run_launches_only_missing_cells(tmp_path, capsys):
     assert reproduce.main(["--scale", "smoke", "--sweeps-dir", str(sweeps), "--only", "graph",
                            "--only", "rotation", "--dry-run", "--no-data"]) == 0
     out = capsys.readouterr().out
-    assert "[sweep] smoke/graph: 1 of 2 cells to run" in out
+    assert "[sweep] smoke/graph: 1 of 2 runs to run" in out
     assert "+sweep=smoke/graph graph=self_cross\n" in out
     assert "+sweep=smoke/rotation rotation=quat,lie,matrix\n" in out
     assert "$ python -m robustloc.training.train -m --config-dir" in out
@@ -354,14 +358,18 @@ def test_reproduce_dry_run_at_the_cpu_scale_launches_every_seed_and_the_retrieva
     assert reproduce.main(["--scale", "cpu", "--sweeps-dir", str(sweeps), "--only", "perturbed",
                            "--only", "retrieval", "--dry-run", "--no-data"]) == 0
     out = capsys.readouterr().out
-    # RobustLoc's seeds 0 and 2 (1 is done), the baselines a sweep per window size.
-    assert "+sweep=cpu/perturbed data=synth_loop seed=0,2\n" in out
+    # RobustLoc's seeds 0, 2, 3, 4 (1 is done), the baselines a sweep per window size.
+    assert "+sweep=cpu/perturbed data=synth_loop seed=0,2,3,4\n" in out
     assert ("+sweep=cpu/perturbed data=synth_loop data.n_frames=1 "
-            "model=geoposenet,atloc,coordinet,irpnet seed=0,1,2\n") in out
+            "model=geoposenet,atloc,coordinet,irpnet seed=0,1,2,3,4\n") in out
     assert "$ python -m robustloc.training.retrieval -m --config-dir" in out
-    assert "+sweep=cpu/retrieval data=synth_loop retrieval.oracle=false,true seed=0,1,2\n" in out
-    # The control: the base model in the same sweep, tested on the same clean and perturbed sets.
-    assert "+sweep=cpu/perturbed ablation=base data=synth_loop seed=0,1,2\n" in out
+    assert ("+sweep=cpu/retrieval data=synth_loop retrieval.oracle=false,true "
+            "seed=0,1,2,3,4\n") in out
+    # The control: the base model in the same sweep, tested on the same clean and perturbed sets
+    # (also Table 4's base row).
+    assert "+sweep=cpu/perturbed ablation=base data=synth_loop seed=0,1,2,3,4\n" in out
+    # One line per sweep that says how many of its runs (cells x seeds) remain.
+    assert "[sweep] cpu/perturbed: 44 of 45 runs to run" in out
 
 
 def test_reproduce_dry_run_launches_the_diagnosis_design(tmp_path, capsys):
@@ -370,7 +378,7 @@ def test_reproduce_dry_run_launches_the_diagnosis_design(tmp_path, capsys):
                            "--dry-run", "--no-data"]) == 0
     out = capsys.readouterr().out
     seeds = ",".join(str(s) for s in range(8))
-    assert "[sweep] cpu/diagnosis: 48 of 6 cells to run" in out  # 6 cells x 8 seeds
+    assert "[sweep] cpu/diagnosis: 48 of 48 runs to run" in out  # 6 cells x 8 seeds
     assert (f"+sweep=cpu/diagnosis ablation=base,full seed={seeds} trainer.max_steps=400,1600\n"
             in out)
     assert (f"+sweep=cpu/diagnosis ablation=full model.scaled_attention=true seed={seeds} "

@@ -66,7 +66,7 @@ ABLATION_MD = """\
 | more augmentation | 4.68 / 2.67 | 4.70 / 2.70 |
 | less augmentation | 5.32 / 3.17 | n/a [5] |
 
-- '+ multi-level decoding', 'diffusion at stage 4' and 'more augmentation' are the full model on Loop (cross-day), as in Table 1 (the paper gives all four 4.68 / 2.67): here they are that one run of Table 1. At the cpu scale the full model trains with less augmentation, so 'less augmentation' is that run and 'more augmentation' the ablation_augmentation sweep's.
+- '+ multi-level decoding', 'diffusion at stage 4' and 'more augmentation' are the full model on Loop (cross-day), as in Table 1 (the paper gives all four 4.68 / 2.67): here they are that one run of Table 1. At the cpu scale the full model trains with less augmentation, so 'less augmentation' is that run and 'more augmentation' the ablation_augmentation sweep's. At the cpu scale the base model is the run of Table 3's base-model control.
 - [1] run failed: RuntimeError: loss is NaN (ablation/ablation=plus_vector_graph)
 - [2] run did not finish: no results.json (ablation/ablation=plus_diffusion)
 - [3] run unreadable: results.json is not valid JSON (Expecting property name enclosed in double quotes: line 1 column 2 (char 1)) (ablation/ablation=plus_branched_decoder)

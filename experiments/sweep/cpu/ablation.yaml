@@ -1,7 +1,7 @@
 # @package _global_
 # CPU scale, paper Table 4 (tab:ablation study), module rows and multi-layer concatenation, on Loop
-# (cross-day). '+ multi-level decoding' (= the full model) is the perturbed sweep's RobustLoc
-# run.
+# (cross-day). The base model is the perturbed sweep's control run (ablation=base) and
+# '+ multi-level decoding' (= the full model) its RobustLoc run: the same training, once.
 #   robustloc-train -m --config-dir experiments +sweep=cpu/ablation
 # (python -m robustloc.paper.reproduce --scale cpu runs every sweep, only the missing cells.)
 defaults:
@@ -11,5 +11,5 @@ defaults:
 hydra:
   sweeper:
     params:
-      ablation: base,plus_feature_graph,plus_vector_graph,plus_diffusion,plus_branched_decoder,multi_layer_concat
-      seed: 0,1
+      ablation: plus_feature_graph,plus_vector_graph,plus_diffusion,plus_branched_decoder,multi_layer_concat
+      seed: 0,1,2,3,4

@@ -12,4 +12,4 @@ hydra:
   sweeper:
     params:
       augmentation: more
-      seed: 0,1
+      seed: 0,1,2,3,4

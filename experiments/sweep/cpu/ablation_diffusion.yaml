@@ -11,4 +11,4 @@ hydra:
   sweeper:
     params:
       diffusion_stage: stage3,stage34
-      seed: 0,1
+      seed: 0,1,2,3,4

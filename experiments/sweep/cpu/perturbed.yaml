@@ -19,4 +19,4 @@ hydra:
   sweeper:
     params:
       data: synth_loop
-      seed: 0,1,2
+      seed: 0,1,2,3,4

@@ -23,4 +23,4 @@ hydra:
     params:
       data: synth_loop
       retrieval.oracle: false,true
-      seed: 0,1,2
+      seed: 0,1,2,3,4

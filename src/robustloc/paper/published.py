@@ -20,14 +20,20 @@ Scale = Literal["smoke", "cpu", "paper"]
 #: synthetic scenes, fixed steps, seeds); ``paper``: the paper's settings on the real data.
 SCALES: tuple[Scale, ...] = ("smoke", "cpu", "paper")
 
-#: Seeds of every cell at the scales that repeat runs (``seed`` becomes a sweep dimension there);
-#: the ablation sweeps of Table 4 (``ablation*``) take the first :data:`ABLATION_SEEDS` of them,
-#: the sweeps of :data:`SWEEP_SEEDS` their own.
-SEEDS: dict[Scale, tuple[str, ...]] = {"smoke": (), "cpu": ("0", "1", "2"), "paper": ()}
-ABLATION_SEEDS = 2
-#: Sweeps with their own seeds: the diagnosis design shares 8 seeds between its variants.
+#: Seeds of every cell at the scales that repeat runs (``seed`` becomes a sweep dimension there):
+#: five at cpu, what a paired test at 5% with 80% power needs for the paper's main comparisons
+#: at the spread observed there (docs/results/cpu/README.md); the sweeps of :data:`SWEEP_SEEDS`
+#: take their own.
+SEEDS: dict[Scale, tuple[str, ...]] = {"smoke": (), "cpu": ("0", "1", "2", "3", "4"),
+                                       "paper": ()}
+_THREE = {"cpu": ("0", "1", "2")}
+#: Sweeps with their own seeds: the diagnosis design shares 8 seeds between its variants; the
+#: graph and rotation variants (Table 5), the noisy-training column and the other scenes'
+#: tables take three.
 SWEEP_SEEDS: dict[str, dict[Scale, tuple[str, ...]]] = {
     "diagnosis": {"cpu": tuple(str(s) for s in range(8))},
+    **{sweep: _THREE for sweep in ("graph", "rotation", "perturbed_noisy", "frames", "robotcar",
+                                   "4seasons", "baselines")},
 }
 
 #: Paper scene -> Hydra data config name, per scale. The smoke-scale names are synthetic
@@ -499,6 +505,12 @@ def _ablation(select: Mapping[str, Mapping[str, str]], sweep: str = "ablation") 
 #: The paper's model on Loop (cross-day) is one configuration wherever it appears.
 _FULL_MODEL = (RunCell(LOOP_SWEEP, _scene("loop_cross"), "mean"),)
 
+#: The base model: at the cpu scale the run of Table 3's base-model control (the same training,
+#: also tested on the perturbed copies), elsewhere the ablation sweep's.
+_BASE_MODEL = (RunCell({sc: LOOP_SWEEP[sc] if sc == "cpu" else "ablation" for sc in SCALES},
+                       {sc: {"data": SCENES["loop_cross"][sc], "ablation": "base"} if sc == "cpu"
+                        else {"ablation": "base"} for sc in SCALES}, "mean"),)
+
 #: The augmentation that the full model trains with at each scale: the paper's 'more', but
 #: 'less' at the cpu scale (its few hundred steps from scratch learn no translation with 'more';
 #: docs/tables.md). The other augmentation is the ablation_augmentation sweep's run.
@@ -530,7 +542,7 @@ ABLATION = PaperTable(
     sections=(
         Section(
             rows=(
-                Row("base model", ("8.38 / 4.29",), _ablation(_same("base", "ablation"))),
+                Row("base model", ("8.38 / 4.29",), _BASE_MODEL),
                 Row("+ feature map graph", ("7.01 / 3.86",),
                     _ablation(_same("plus_feature_graph", "ablation"))),
                 Row("+ vector embedding graph", ("6.24 / 3.21",),
@@ -564,7 +576,8 @@ ABLATION = PaperTable(
            "full model on Loop (cross-day), as in Table 1 (the paper gives all four 4.68 / 2.67): "
            "here they are that one run of Table 1. At the cpu scale the full model trains with "
            "less augmentation, so 'less augmentation' is that run and 'more augmentation' the "
-           "ablation_augmentation sweep's.",),
+           "ablation_augmentation sweep's. At the cpu scale the base model is the run of "
+           "Table 3's base-model control.",),
 )
 
 
@@ -729,8 +742,7 @@ def seeds_of(sweep: str, scale: Scale) -> tuple[str, ...]:
     """The seeds each cell of ``sweep`` runs with at ``scale`` (none: one run, default seed)."""
     if sweep in SWEEP_SEEDS:
         return SWEEP_SEEDS[sweep].get(scale, ())
-    seeds = SEEDS[scale]
-    return seeds[:ABLATION_SEEDS] if sweep.startswith("ablation") else seeds
+    return SEEDS[scale]
 
 
 def sweep_keys(sweep: str, scale: Scale) -> frozenset[str]:

@@ -113,10 +113,10 @@ SMOKE_WARNING = ("Synthetic smoke-scale numbers, not a reproduction: the 'this c
                   "They show that the sweep machinery runs end to end and are not comparable with "
                   "the paper's numbers.")
 CPU_WARNING = ("CPU evidence scale, not a reproduction: the 'this code' numbers come from small "
-               "networks (ResNet18 from scratch, 64 px) trained for a fixed few hundred steps on "
-               "procedural synthetic stand-in scenes, as mean ± std over seeds. They test whether "
-               "the paper's orderings hold in miniature (see the paired differences); their "
-               "magnitudes are not comparable with the paper's.")
+               "networks (ResNet18, 64 px; each table says where its trunk started) trained for "
+               "a fixed few hundred steps on procedural synthetic stand-in scenes, as mean ± "
+               "std over seeds. They test whether the paper's orderings hold in miniature (see "
+               "the paired differences); their magnitudes are not comparable with the paper's.")
 #: The banner of each scale whose numbers are not the paper's experiment.
 SCALE_WARNINGS: dict[str, str] = {"smoke": SMOKE_WARNING, "cpu": CPU_WARNING}
 
@@ -193,6 +193,9 @@ def fill(table: PaperTable, results: SweepResults, allow_mixed_hosts: bool = Fal
         remarks.append(_mixed_remark(hosts))
     elif len(hosts) == 1 and None not in hosts:
         remarks.append(f"Every run of this table: {describe_host(next(iter(hosts)))}.")
+    trunks = _trunk_remark(table, results)
+    if trunks:
+        remarks.append(trunks)
     filled = FilledTable(table, scale, header, flat, blocks, notes, remarks)
     if any(seeds_of(c.sweep_at(scale), scale) for c in table.cells_at(scale)
            if isinstance(c, RunCell)):
@@ -201,6 +204,36 @@ def fill(table: PaperTable, results: SweepResults, allow_mixed_hosts: bool = Fal
         remarks += _method_remarks(filled)
         remarks += _seed_remarks(table, results)
     return filled
+
+
+#: What each ``model.weights`` means to a reader of a table.
+TRUNK_WEIGHTS = {
+    "none": "random weights (trunk=scratch)",
+    "synthetic": "the trunk robustloc-pretrain trained for semantic segmentation on procedural "
+                 "towns that no test scene uses, stem and first stage frozen (trunk=synthetic)",
+    "imagenet": "torchvision's ImageNet weights (trunk=imagenet)",
+}
+
+
+def _trunk_remark(table: PaperTable, results: SweepResults) -> str | None:
+    """Where the trunks of the table's runs started (rows named where they differ); None
+    where no run records it."""
+    by_weights: dict[str, list[str]] = {}
+    for row, cells in _row_cells(table, results.scale):
+        for cell in cells:
+            for info in results.seed_runs(cell).values():
+                if info.weights is not None and row.label not in by_weights.get(info.weights, []):
+                    by_weights.setdefault(info.weights, []).append(row.label)
+    if not by_weights:
+        return None
+    if len(by_weights) == 1:
+        return f"Every trunk started from {_weights_text(next(iter(by_weights)))}."
+    return "Trunks started from " + "; ".join(
+        f"{_weights_text(w)}: {', '.join(rows)}" for w, rows in sorted(by_weights.items())) + "."
+
+
+def _weights_text(weights: str) -> str:
+    return TRUNK_WEIGHTS.get(weights, f"the weights file {weights}")
 
 
 def _value_columns(table: PaperTable, flat: Sequence[str]) -> list[str]:
@@ -354,11 +387,48 @@ def _comparisons(table: PaperTable, results: SweepResults, flat: Sequence[str]
                 tests.append((label, columns[k], metric, d))
                 flags.append((row.label, reference.label, columns[k]) in primary)
         texts.append((label, cells))
+        learnt = _without_learnt_nothing(row, reference, results)
+        if learnt is not None:
+            texts.append((f"{label}, {LEARNT_LABEL}", learnt))
     corrected = correct([t[3] for t in tests], flags)
     tests = [(*t[:3], c) for t, c in zip(tests, corrected, strict=True)]
     out = [(label, [c if isinstance(c, str) else " / ".join(tests[i][3].text() for i in c)
                     for c in cells]) for label, cells in texts]
     return out, tests
+
+
+#: The label suffix of a comparison over the seeds where neither run learnt nothing.
+LEARNT_LABEL = "runs that learnt something"
+
+
+def _learnt_nothing_seeds(cell: RunCell, results: SweepResults) -> set[str]:
+    return {seed for seed, info in results.seed_runs(cell).items()
+            if learnt_nothing(info.own, info.constant)}
+
+
+def _without_learnt_nothing(row: Row, reference: Row, results: SweepResults
+                            ) -> list[str | list[int]] | None:
+    """The comparison's cells over the seeds where neither run learnt nothing (uncorrected
+    tests, a sensitivity analysis); None where no run of either row learnt nothing."""
+    scale = results.scale
+    cells: list[str | list[int]] = []
+    dropped = False
+    for k, (cell, ref) in enumerate(zip(row.ours or (), reference.ours or (), strict=True)):
+        if not (isinstance(cell, RunCell) and isinstance(ref, RunCell) and cell.at(scale)
+                and ref.at(scale)):
+            cells.append("")
+            continue
+        a, b = results.seed_numbers(cell), results.seed_numbers(ref)
+        if isinstance(a, Missing) or isinstance(b, Missing):
+            cells.append(MISSING)
+            continue
+        failed = _learnt_nothing_seeds(cell, results) | _learnt_nothing_seeds(ref, results)
+        dropped = dropped or bool(failed & (set(a) & set(b)))
+        diffs = paired({s: v for s, v in a.items() if s not in failed},
+                       {s: v for s, v in b.items() if s not in failed},
+                       row.paper[k], reference.paper[k])
+        cells.append(" / ".join(d.text() for d in diffs) if diffs else "no seed left")
+    return cells if dropped else None
 
 
 def _method_remarks(filled: FilledTable) -> list[str]:
@@ -385,7 +455,10 @@ def _method_remarks(filled: FilledTable) -> list[str]:
         f"test is at least {LEARNT_NOTHING_FRACTION:.0%} of the best image-blind constant's "
         "(the coordinate-wise median training position with the mean rotation, scored on the "
         "same test; robustloc.training.mean_pose); the block after the table gives their rate "
-        "per row and each affected cell without them. The paired differences include them.",
+        "per row and each affected cell without them. The paired differences include them; a "
+        f"comparison's line marked '{LEARNT_LABEL}' repeats it over the seeds where neither "
+        "run learnt nothing, with uncorrected p (a sensitivity analysis, outside both "
+        "families).",
     ]
 
 

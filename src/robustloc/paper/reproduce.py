@@ -42,7 +42,7 @@ from robustloc.models.backbone import DEFAULT_PRETRAINED_DIR
 from robustloc.paper import published, render
 from robustloc.paper.provenance import code_version, platform
 from robustloc.paper.published import SCALES, RunCell, Scale
-from robustloc.paper.sweeps import RunRecord, SweepResults
+from robustloc.paper.sweeps import WEIGHTS_KEY, RunRecord, SweepResults, trunk_weights
 
 REPO = Path(__file__).resolve().parents[3]
 #: The paper-table sweeps (``--experiments``'s default): $ROBUSTLOC_EXPERIMENTS, or the clone's
@@ -203,6 +203,20 @@ def pending_cells(sweep: str, scale: Scale, results: SweepResults) -> list[dict[
     return out
 
 
+def overridden_weights(overrides: Sequence[str]) -> str | None:
+    """The trunk weights that extra overrides choose (``trunk=scratch`` -> ``none``,
+    ``model.weights=...``), None where they choose none: the cells those runs fill."""
+    weights = None
+    for text in overrides:
+        key, _, value = text.partition("=")
+        key = key.lstrip("+~")
+        if key == "trunk":
+            weights = trunk_weights(value)
+        elif key == WEIGHTS_KEY:
+            weights = value
+    return weights
+
+
 def _is_product(cells: Sequence[Mapping[str, str]], keys: Sequence[str]) -> bool:
     values = [list(dict.fromkeys(c[k] for c in cells)) for k in keys]
     combos = {tuple(c[k] for k in keys) for c in cells}
@@ -342,14 +356,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     env = {**os.environ, "SWEEPS_DIR": str(args.sweeps_dir)}
     if scale != "paper":
         env[DATA_ROOTS[scale][0]] = str(data_root)
-    results = SweepResults(sweeps, scale)
+    try:
+        weights = overridden_weights(args.overrides)
+    except ValueError as exc:
+        parser.error(str(exc))
+    results = SweepResults(sweeps, scale, weights)
     for sweep in args.only or published.sweep_names():
         todo = pending_cells(sweep, scale, results)
-        total = len(published.sweep_cells(sweep, scale))
+        total = len(published.sweep_runs(sweep, scale))
         if not todo:
-            print(f"[sweep] {scale}/{sweep}: all {total} cells finished, skipped", flush=True)
+            print(f"[sweep] {scale}/{sweep}: all {total} runs finished, skipped", flush=True)
             continue
-        print(f"[sweep] {scale}/{sweep}: {len(todo)} of {total} cells to run", flush=True)
+        print(f"[sweep] {scale}/{sweep}: {len(todo)} of {total} runs to run", flush=True)
         for group in launch_groups(todo):
             cmd = sweep_command(scale, sweep, group, args.launcher, args.overrides, experiments)
             print("  $ " + shlex.join(["python", *cmd[1:]]), flush=True)
@@ -359,7 +377,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             proc = subprocess.run(cmd, env=env, cwd=Path.cwd())
             status = "done" if proc.returncode == 0 else f"exit {proc.returncode}"
             print(f"  {status} in {time.monotonic() - t0:.0f} s", flush=True)
-        results = SweepResults(sweeps, scale)
+        results = SweepResults(sweeps, scale, weights)
 
     bench_file = sweeps / "frames" / "benchmark.json"
     bench = results.bench("frames")
@@ -376,7 +394,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                             shlex.join(argv if argv is not None else sys.argv[1:])]).strip()
         provenance = f"Written by `{command}` at {code_version()} on {platform()}."
         try:
-            filled = render.write_tables(sweeps, out, scale, provenance=provenance)
+            filled = render.write_tables(results, out, scale, provenance=provenance)
         except render.MixedRuns as exc:
             print(f"robustloc.paper.reproduce: no tables written: {exc}", flush=True)
             return 2

@@ -110,14 +110,23 @@ def _read_overrides(run_dir: Path, results: Mapping | None) -> dict[str, str]:
 
 
 def _weights(run_dir: Path) -> str | None:
-    """``model.weights`` of the run's Hydra config (``.hydra/config.yaml``), if it has one."""
+    """``model.weights`` of the run's Hydra config (``.hydra/config.yaml``, where Hydra keeps the
+    interpolation ``${trunk.weights}`` unresolved), if it has one."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
     path = run_dir / ".hydra" / "config.yaml"
     try:
         cfg = yaml.safe_load(path.read_text()) if path.is_file() else None
     except (OSError, yaml.YAMLError):
         return None
     model = cfg.get("model") if isinstance(cfg, dict) else None
-    value = model.get("weights") if isinstance(model, dict) else None
+    if not isinstance(model, dict) or model.get("weights") is None:
+        return None
+    try:
+        value = OmegaConf.create(cfg).model.weights
+    except OmegaConfBaseException:  # an interpolation of the job's runtime (hydra:, oc.env)
+        value = model["weights"]
     return None if value is None else str(value)
 
 
@@ -164,6 +173,10 @@ def read_run(run_dir: Path) -> RunRecord:
     return RunRecord(run_dir, overrides, status, error, test, mtime, extra, info,
                      identity)
 
+
+#: The config value that says where a run's trunk started (``none`` from scratch, ``synthetic``,
+#: ``imagenet``, a file): part of every cell's identity.
+WEIGHTS_KEY = "model.weights"
 
 #: The config groups that say which experiment a run is (``loss`` follows ``model``).
 IDENTITY_GROUPS = ("data", "model", "graph", "rotation", "diffusion_stage", "ablation",
@@ -228,9 +241,13 @@ def _describe(select: Mapping[str, str]) -> str:
 class SweepResults:
     """The outputs under ``sweeps_root`` (one folder per sweep), read once, looked up by cell."""
 
-    def __init__(self, sweeps_root: Path, scale: Scale) -> None:
+    def __init__(self, sweeps_root: Path, scale: Scale, weights: str | None = None) -> None:
         self.root = Path(sweeps_root)
         self.scale = scale
+        #: The trunk's initial weights (``model.weights``) a run must have to fill a cell; None:
+        #: those its sweep config composes to (the scale's ``trunk``). Runs that differ only in
+        #: the trunk (``trunk=scratch`` beside the default) are different cells.
+        self.weights = weights
         self._runs: dict[str, list[RunRecord]] = {}
         self._plain: list[RunRecord] | None = None
         self._expected: dict[str, dict[str, str] | None] = {}
@@ -296,6 +313,13 @@ class SweepResults:
         ]
         if not matches:
             matches = self._plain_matches(sweep, want)
+        weights = self.weights or (self._sweep_choices(sweep) or {}).get(WEIGHTS_KEY)
+        if weights is not None:
+            # Runs that record no weights (written before they were recorded) match any.
+            kept = [r for r in matches if r.info.weights in (None, weights)]
+            if matches and not kept:
+                want = {**want, WEIGHTS_KEY: weights}
+            matches = kept
         if not matches and not sweep_dir.is_dir():
             return Missing(f"not run: {self._rel(sweep_dir)}/ does not exist "
                            f"(sweep {sweep_id} has not been run)")
@@ -396,9 +420,23 @@ class SweepResults:
         return f"{float(value):.3g}"
 
 
+def trunk_weights(trunk: str) -> str:
+    """The ``model.weights`` of config group choice ``trunk=<trunk>`` (``scratch`` -> ``none``);
+    raises ValueError naming the choices for an unknown one."""
+    from robustloc.training.configs import CONFIG_DIR
+
+    folder = Path(CONFIG_DIR) / "trunk"
+    path = folder / f"{trunk}.yaml"
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in folder.glob("*.yaml")))
+        raise ValueError(f"trunk {trunk!r}: expected one of {known}")
+    return str((yaml.safe_load(path.read_text()) or {}).get("weights"))
+
+
 def _compose_choices(sweep_id: str) -> dict[str, str] | None:
     """The Hydra group choices of the training config with ``+sweep=<sweep_id>`` (the sweep
-    configs of ``robustloc.paper.reproduce.EXPERIMENTS``); None where they are not found."""
+    configs of ``robustloc.paper.reproduce.EXPERIMENTS``), with its trunk weights under
+    :data:`WEIGHTS_KEY`; None where they are not found."""
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
 
@@ -413,7 +451,11 @@ def _compose_choices(sweep_id: str) -> dict[str, str] | None:
                                                f"+sweep={sweep_id}"], return_hydra_config=True)
     except HydraException:
         return None
-    return {str(k): str(v) for k, v in cfg.hydra.runtime.choices.items()}
+    out = {str(k): str(v) for k, v in cfg.hydra.runtime.choices.items()}
+    weights = cfg.get("model", {}).get("weights")
+    if weights is not None:
+        out[WEIGHTS_KEY] = str(weights)
+    return out
 
 
 def format_seeds(got: Mapping[str, Sequence[float]], wanted: Sequence[str]) -> str:

@@ -13,12 +13,12 @@ from robustloc.paper.cells import Chained, RecordedCells
 from robustloc.paper.provenance import code_version, platform
 from robustloc.paper.published import SCALES, TABLES
 from robustloc.paper.render import SCALE_WARNINGS, MixedRuns, write_tables
-from robustloc.paper.sweeps import SweepResults, read_runs
+from robustloc.paper.sweeps import SweepResults, read_runs, trunk_weights
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``robustloc-tables (--sweeps DIR | --cells FILE ...) --out DIR [--scale smoke|cpu|paper]
-    [--table KEY ...] [--allow-mixed-hosts]``."""
+    [--trunk NAME] [--table KEY ...] [--allow-mixed-hosts]``."""
     parser = argparse.ArgumentParser(
         prog="robustloc-tables",
         description="Write the paper's tables (Markdown + LaTeX) with this code's numbers from "
@@ -35,6 +35,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="folder to write the tables to")
     parser.add_argument("--scale", choices=SCALES, default=os.environ.get("SCALE", "smoke"),
                         help="which sweeps' runs to read (default: $SCALE, else smoke)")
+    parser.add_argument("--trunk", default=None,
+                        help="the trunk the runs started from (a conf/trunk choice: synthetic, "
+                        "scratch, imagenet); default: the one each sweep config composes to")
     parser.add_argument("--table", action="append", choices=list(TABLES), dest="tables",
                         help="only this table (repeatable; default: all)")
     args = parser.parse_args(argv)
@@ -48,7 +51,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if unknown:
         parser.error(f"--table {unknown[0]}: exists at the "
                      f"{' / '.join(TABLES[unknown[0]].scales)} scale only")
-    sources: list = [SweepResults(args.sweeps, args.scale)] if args.sweeps else []
+    try:
+        weights = trunk_weights(args.trunk) if args.trunk else None
+    except ValueError as exc:
+        parser.error(f"--trunk: {exc}")
+    sources: list = [SweepResults(args.sweeps, args.scale, weights)] if args.sweeps else []
     for path in args.cells:
         try:
             recorded = RecordedCells(path)
