@@ -279,11 +279,14 @@ def write_scene(root: Path, data: str, n: int = 24, size: int = 16) -> None:
                                       "camera": None})
 
 
-def run_sweep(tmp_path: Path, sweep: str, cell: dict[str, str]) -> subprocess.CompletedProcess:
+def run_sweep(tmp_path: Path, sweep: str, cell: dict[str, str], size: int = 16
+              ) -> subprocess.CompletedProcess:
+    """One cell of ``sweep`` at smoke scale on a tiny scene of ``size`` px images."""
     data = cell.get("data") or SCENES[SWEEP_SCENES[sweep]]["smoke"]
-    write_scene(tmp_path / "data", data)
+    write_scene(tmp_path / "data", data, size=size)
+    tiny = [f"data.image_size={size}" if o.startswith("data.image_size=") else o for o in TINY]
     cmd = reproduce.sweep_command("smoke", sweep, {k: [v] for k, v in cell.items()}, "basic",
-                                  TINY)
+                                  tiny)
     env = {**os.environ, "SWEEPS_DIR": str(tmp_path / "sweeps"),
            "SMOKE_DATA_ROOT": str(tmp_path / "data")}
     return subprocess.run(cmd, env=env, cwd=tmp_path, capture_output=True, text=True,
@@ -328,7 +331,8 @@ ONE_CELL_OF_EACH_TABLE = {
 @pytest.mark.parametrize("table", list(ONE_CELL_OF_EACH_TABLE))
 def test_one_cell_of_each_table_runs_through_the_sweep_machinery(tmp_path, table):
     sweep, cell = ONE_CELL_OF_EACH_TABLE[table]
-    proc = run_sweep(tmp_path, sweep, cell)
+    # The grid graph needs a diffused feature map of 2 x 2 or more: 48 px images.
+    proc = run_sweep(tmp_path, sweep, cell, size=48 if sweep == "graph" else 16)
     assert proc.returncode == 0, proc.stderr[-3000:]
     results = SweepResults(tmp_path / "sweeps" / "smoke", "smoke")
     filled = render.fill(TABLES[table], results)
