@@ -5,7 +5,6 @@ override keys that identify one of its runs, every sweep's name."""
 from __future__ import annotations
 
 from robustloc.paper.published import (
-    ABLATION_SEEDS,
     SCALES,
     SEEDS,
     SWEEP_SEEDS,
@@ -21,8 +20,7 @@ def seeds_of(sweep: str, scale: Scale) -> tuple[str, ...]:
     """The seeds each cell of ``sweep`` runs with at ``scale`` (none: one run, default seed)."""
     if sweep in SWEEP_SEEDS:
         return SWEEP_SEEDS[sweep].get(scale, ())
-    seeds = SEEDS[scale]
-    return seeds[:ABLATION_SEEDS] if sweep.startswith("ablation") else seeds
+    return SEEDS[scale]
 
 
 def sweep_keys(sweep: str, scale: Scale) -> frozenset[str]:
