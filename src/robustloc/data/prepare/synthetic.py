@@ -9,7 +9,6 @@ from pathlib import Path
 
 from robustloc.data.synthetic.scenes import SPLITS
 
-
 PROG = "robustloc-prepare synthetic"
 
 
