@@ -52,6 +52,67 @@ def _guard(x: torch.Tensor) -> torch.Tensor:
     return torch.where(x.abs() < 1e-9, torch.full_like(x, 1e-9), x)
 
 
+class _Light:
+    """A condition's light as tensors: the sun's direction (3,) and colour (3,), the sun and
+    the ambient light at their intensities, the sky at the horizon and the zenith, and their
+    mean (what glass and car roofs reflect)."""
+
+    def __init__(self, cond: Condition, f32: dict) -> None:
+        self.sun_dir = torch.tensor(cond.sun_direction, **f32)
+        self.sun_rgb = torch.tensor(cond.sun_rgb, **f32)
+        self.sun = self.sun_rgb * cond.sun_intensity
+        self.amb = torch.tensor(cond.ambient_rgb, **f32) * cond.ambient_intensity
+        self.horizon = torch.tensor(cond.sky_horizon_rgb, **f32)
+        self.zenith = torch.tensor(cond.sky_zenith_rgb, **f32)
+        self.sky_mean = 0.5 * (self.horizon + self.zenith)
+
+
+class _Canvas:
+    """The level images of a batch being filled (and their labels), written a set of pixels at a
+    time: a pixel (b, i, j) is row ``i`` and column ``j`` of frame ``b``'s ``window``; each is
+    fogged by its 3D distance and exposed as it is written."""
+
+    def __init__(self, nb: int, level_h: int, level_w: int, window: tuple[int, int, int, int],
+                 cond: Condition, max_distance: float, with_labels: bool, f32: dict) -> None:
+        r0, r1, c0, c1 = window
+        self.nb, self.level_h, self.level_w = nb, level_h, level_w
+        self.r0, self.c0, self.ww = r0, c0, c1 - c0 + 1
+        self.plane = (r1 - r0 + 1) * self.ww
+        self.cond, self.max_distance = cond, max_distance
+        self.light = _Light(cond, f32)
+        self.fog = torch.tensor(cond.fog_colour, **f32)
+        self.out = torch.zeros((nb * level_h * level_w, 3), **f32)
+        self.labels = None
+        if with_labels:
+            self.labels = torch.full((nb * level_h * level_w,), 255, dtype=torch.uint8,
+                                     device=f32["device"])  # fmt: skip
+
+    def unflat(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(b, i, j) of flat indices into a (B, Hc, Wc) window mask."""
+        b = torch.div(idx, self.plane, rounding_mode="floor")
+        rem = idx - b * self.plane
+        i = torch.div(rem, self.ww, rounding_mode="floor")
+        return b, i, rem - i * self.ww
+
+    def write(self, b, i, j, colour, dist, label) -> None:
+        """Fog (by 3D distance; inf for the sky) and exposure, then write the pixels."""
+        cond = self.cond
+        if math.isfinite(cond.fog_distance):
+            trans = torch.exp(-dist.clamp(max=self.max_distance) / cond.fog_distance)[:, None]
+            colour = colour * trans + self.fog * (1 - trans)
+        dest = (b * self.level_h + i + self.r0) * self.level_w + j + self.c0
+        self.out[dest] = colour * cond.exposure
+        if self.labels is not None:
+            self.labels[dest] = label
+
+    def images(self) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The level images (B, 3, HL, WL) and labels (B, HL, WL) or None."""
+        level = self.out.view(self.nb, self.level_h, self.level_w, 3).permute(0, 3, 1, 2)
+        if self.labels is None:
+            return level, None
+        return level, self.labels.view(self.nb, self.level_h, self.level_w)
+
+
 class Renderer:
     """Renders frames of ``town`` seen by ``camera`` (see the module docstring).
 
@@ -414,18 +475,31 @@ class Renderer:
         labels (B, HL, WL) when ``with_labels`` (else None).
 
         ``frame`` (B, 7) = camera height above the ground, position (x, y), horizontal forward
-        (x, y), horizontal left (x, y)."""
-        f32 = self._f32
-        nb = len(frame)
+        (x, y), horizontal left (x, y). In stages: the candidates each column's ray meets, the
+        visible one per pixel, then the solids, the ground and the sky shaded."""
         r0, r1, c0, c1 = window
-        hw, ww = r1 - r0 + 1, c1 - c0 + 1
         beta, gamma, rho = self._beta[c0 : c1 + 1], self._gamma[r0 : r1 + 1], self._rho[c0 : c1 + 1]
-        dmax = self.max_distance
-        hc = frame[:, 0]
         hdir = frame[:, None, 3:5] + beta[None, :, None] * frame[:, None, 5:7]
-        hdir = hdir / rho[None, :, None]
-        hx, hy = hdir[..., 0:1], hdir[..., 1:2]  # (B, Wc, 1)
+        hdir = hdir / rho[None, :, None]  # (B, Wc, 2) horizontal ray directions
+        cand = self._column_candidates(frame, cars, hdir, rho)
+        layer = self._visible_layer(cand, gamma)
+        canvas = _Canvas(len(frame), self.level_h, self.level_w, window, cond,
+                         self.max_distance, with_labels, self._f32)
+        solid = layer >= 0
+        self._shade_solids(canvas, frame, cond, car_rgb, cand, layer, solid & needed, hdir,
+                           gamma, rho)
+        open_px = (~solid) & needed
+        g = gamma[None, :, None]
+        far = self._shade_ground(canvas, frame, cond, open_px & (g < 0), beta, gamma, rho)
+        self._shade_sky(canvas, frame, cond, open_px & (g >= 0), far, beta, gamma, rho)
+        return canvas.images()
 
+    def _column_candidates(self, frame, cars, hdir, rho) -> torch.Tensor:
+        """The objects each column's ray meets, nearest first: (B, Wc, K, len(CAND)), every
+        group's (building walls, cars, round objects) nearest ``budget`` together."""
+        nb, ww = hdir.shape[:2]
+        hx, hy = hdir[..., 0:1], hdir[..., 1:2]  # (B, Wc, 1)
+        hc = frame[:, 0]
         groups = []
         if len(self._walls) and self.budget[0]:
             groups.append(self._wall_candidates(frame, hx, hy, hc, rho))
@@ -434,21 +508,22 @@ class Renderer:
         if len(self._rounds) and self.budget[2]:
             groups.append(self._round_candidates(frame, hx, hy, hc, rho))
         groups = [g for g in groups if g is not None]  # None: nothing of that group in view
+        if not groups:
+            return torch.zeros((nb, ww, 0, len(CAND)), **self._f32)
         inf_default = {"lo1": math.inf, "lo2": math.inf, "hi1": -math.inf, "hi2": -math.inf,
                        "key": math.inf}  # fmt: skip
-        if groups:
-            cand = torch.cat([
-                torch.stack([g[n] if n in g else torch.full_like(g["key"], inf_default.get(n, 0.0))
-                             for n in CAND], -1) for g in groups], dim=2)  # fmt: skip
-            order = torch.argsort(cand[..., _C["key"]], dim=-1)
-            cand = torch.gather(cand, 2, order[..., None].expand_as(cand))
-        else:
-            cand = torch.zeros((nb, ww, 0, len(CAND)), **f32)
-        k_layers = cand.shape[2]
+        cand = torch.cat([
+            torch.stack([g[n] if n in g else torch.full_like(g["key"], inf_default.get(n, 0.0))
+                         for n in CAND], -1) for g in groups], dim=2)  # fmt: skip
+        order = torch.argsort(cand[..., _C["key"]], dim=-1)
+        return torch.gather(cand, 2, order[..., None].expand_as(cand))
 
-        # ---- visibility: paint candidates far to near; -1 = no solid
+    def _visible_layer(self, cand: torch.Tensor, gamma: torch.Tensor) -> torch.Tensor:
+        """(B, Hc, Wc) int8: the nearest candidate whose vertical extent each pixel's slope
+        falls in (candidates painted far to near), -1 where none is."""
+        nb, ww, k_layers = cand.shape[:3]
         g = gamma[None, :, None]  # (1, Hc, 1)
-        layer = torch.full((nb, hw, ww), -1, dtype=torch.int8, device=self.device)
+        layer = torch.full((nb, len(gamma), ww), -1, dtype=torch.int8, device=self.device)
         lo1, hi1 = cand[..., _C["lo1"]], cand[..., _C["hi1"]]
         lo2, hi2 = cand[..., _C["lo2"]], cand[..., _C["hi2"]]
         kinds = cand[..., _C["kind"]]
@@ -457,103 +532,85 @@ class Renderer:
             if bool((kinds[..., k] == _ROUND).any()):
                 hit |= (g >= lo2[:, None, :, k]) & (g <= hi2[:, None, :, k])
             layer.masked_fill_(hit, k)
+        return layer
 
-        out = torch.zeros((nb * self.level_h * self.level_w, 3), **f32)
-        labels = None
-        if with_labels:
-            labels = torch.full((nb * self.level_h * self.level_w,), 255, dtype=torch.uint8,
-                                device=self.device)  # fmt: skip
-        sun_dir = torch.tensor(cond.sun_direction, **f32)
-        sun_rgb = torch.tensor(cond.sun_rgb, **f32)
-        sun = sun_rgb * cond.sun_intensity
-        amb = torch.tensor(cond.ambient_rgb, **f32) * cond.ambient_intensity
-        horizon = torch.tensor(cond.sky_horizon_rgb, **f32)
-        zenith = torch.tensor(cond.sky_zenith_rgb, **f32)
-        sky_mean = 0.5 * (horizon + zenith)
-        fog = torch.tensor(cond.fog_colour, **f32)
-        plane = hw * ww
+    def _shade_solids(self, canvas: _Canvas, frame, cond: Condition, car_rgb, cand, layer,
+                      shown, hdir, gamma, rho) -> None:
+        """Shade the ``shown`` (B, Hc, Wc) pixels of a solid, by kind: facades, cars, trees
+        and poles, each its albedo under the sun and the ambient light."""
+        nb, ww, k_layers = cand.shape[:3]
+        if not k_layers:
+            return
+        light = canvas.light
+        cand = cand.reshape(nb * ww * k_layers, len(CAND))
+        idx = torch.nonzero(shown.view(-1), as_tuple=True)[0]
+        b_all, i_all, j_all = canvas.unflat(idx)
+        row_all = (b_all * ww + j_all) * k_layers + layer.view(-1)[idx].long()
+        kind_all = cand[:, _C["kind"]][row_all]
+        needs = {_BUILDING: ("owner", "d1", "t", "len", "u0", "nx", "ny"),
+                 _CAR: ("owner", "d1", "lo2", "nx", "ny"),
+                 _ROUND: ("owner", "d1", "d2", "lo2", "hi2", "nx", "ny", "px", "py", "b",
+                          "trunk_r", "crown_r", "zc", "hh")}  # fmt: skip
+        sun_dir = light.sun_dir
+        for kind_value in (_BUILDING, _CAR, _ROUND):
+            sel = torch.nonzero(kind_all == kind_value, as_tuple=True)[0]
+            if len(sel) == 0:
+                continue
+            b, i, j = b_all[sel], i_all[sel], j_all[sel]
+            names = needs[kind_value]
+            c = cand[:, [_C[n] for n in names]][row_all[sel]]
 
-        def unflat(idx):
-            b = torch.div(idx, plane, rounding_mode="floor")
-            rem = idx - b * plane
-            i = torch.div(rem, ww, rounding_mode="floor")
-            return b, i, rem - i * ww
+            def col(name, c=c, names=names):
+                return c[:, names.index(name)]
 
-        def finish(b, i, j, colour, dist, label):
-            """Fog (by 3D distance; inf for the sky) and exposure, then write the pixels."""
-            if math.isfinite(cond.fog_distance):
-                trans = torch.exp(-dist.clamp(max=dmax) / cond.fog_distance)[:, None]
-                colour = colour * trans + fog * (1 - trans)
-            dest = (b * self.level_h + i + r0) * self.level_w + j + c0
-            out[dest] = colour * cond.exposure
-            if labels is not None:
-                labels[dest] = label
+            hd = hdir.reshape(-1, 2)[b * ww + j]
+            g_p, rho_p = gamma[i], rho[j]
+            owner = col("owner").long()
+            lam_face = col("nx") * sun_dir[0] + col("ny") * sun_dir[1]
+            d_p = col("d1")
+            if kind_value == _ROUND:
+                crown = (g_p >= col("lo2")) & (g_p <= col("hi2"))
+                d_p = torch.where(crown, col("d2"), d_p)
+            z = frame[b, 0] + g_p * d_p / rho_p
+            step = d_p / (rho_p * self._fy)
+            if kind_value == _BUILDING:
+                u = col("u0") + col("t") * col("len")
+                facing = (hd[:, 0] * col("nx") + hd[:, 1] * col("ny")).abs().clamp(min=0.15)
+                du = d_p / (rho_p**2 * self._fx * facing)
+                albedo, glass = self.facades.sample(owner, u, z, torch.maximum(du, step))
+                albedo = albedo + 0.3 * glass[:, None] * light.sky_mean
+                lam = lam_face.clamp(min=0)
+            elif kind_value == _CAR:
+                roof = g_p > col("lo2")
+                albedo = materials.shade_car(car_rgb[owner], z, step, roof, light.sky_mean)
+                lam = torch.where(roof, sun_dir[2], lam_face).clamp(min=0)
+            else:
+                rad = torch.where(crown, col("crown_r"), col("trunk_r")).clamp(min=1e-3)
+                depth_in = torch.sqrt((rad**2 - col("b") ** 2).clamp(min=0))
+                nx = (-col("px") - depth_in * hd[:, 0]) / rad
+                ny = (-col("py") - depth_in * hd[:, 1]) / rad
+                nz = torch.where(crown, (z - col("zc")) / col("hh").clamp(min=1e-3),
+                                 torch.zeros_like(nx))  # fmt: skip
+                n3 = torch.stack([nx, ny, nz], 1)
+                n3 = n3 / torch.linalg.norm(n3, dim=1, keepdim=True).clamp(min=1e-6)
+                albedo = materials.shade_round(self._round_style[owner], z, crown,
+                                               torch.atan2(ny, nx), self.noise, cond.season)
+                lam = 0.25 + 0.75 * (n3 @ sun_dir).clamp(min=0)
+            dist = d_p * torch.sqrt(rho_p**2 + g_p**2) / rho_p
+            canvas.write(b, i, j, albedo * (light.amb + light.sun * lam[:, None]), dist,
+                         int(kind_value))
 
-        # ---- solids, by kind
-        solid = layer >= 0
-        if k_layers:
-            cand = cand.reshape(nb * ww * k_layers, len(CAND))
-            idx = torch.nonzero((solid & needed).view(-1), as_tuple=True)[0]
-            b_all, i_all, j_all = unflat(idx)
-            row_all = (b_all * ww + j_all) * k_layers + layer.view(-1)[idx].long()
-            kind_all = cand[:, _C["kind"]][row_all]
-            needs = {_BUILDING: ("owner", "d1", "t", "len", "u0", "nx", "ny"),
-                     _CAR: ("owner", "d1", "lo2", "nx", "ny"),
-                     _ROUND: ("owner", "d1", "d2", "lo2", "hi2", "nx", "ny", "px", "py", "b",
-                              "trunk_r", "crown_r", "zc", "hh")}  # fmt: skip
-            for kind_value in (_BUILDING, _CAR, _ROUND):
-                sel = torch.nonzero(kind_all == kind_value, as_tuple=True)[0]
-                if len(sel) == 0:
-                    continue
-                b, i, j = b_all[sel], i_all[sel], j_all[sel]
-                names = needs[kind_value]
-                c = cand[:, [_C[n] for n in names]][row_all[sel]]
-
-                def col(name, c=c, names=names):
-                    return c[:, names.index(name)]
-
-                hd = hdir.reshape(-1, 2)[b * ww + j]
-                g_p, rho_p = gamma[i], rho[j]
-                owner = col("owner").long()
-                lam_face = col("nx") * sun_dir[0] + col("ny") * sun_dir[1]
-                d_p = col("d1")
-                if kind_value == _ROUND:
-                    crown = (g_p >= col("lo2")) & (g_p <= col("hi2"))
-                    d_p = torch.where(crown, col("d2"), d_p)
-                z = frame[b, 0] + g_p * d_p / rho_p
-                step = d_p / (rho_p * self._fy)
-                if kind_value == _BUILDING:
-                    u = col("u0") + col("t") * col("len")
-                    facing = (hd[:, 0] * col("nx") + hd[:, 1] * col("ny")).abs().clamp(min=0.15)
-                    du = d_p / (rho_p**2 * self._fx * facing)
-                    albedo, glass = self.facades.sample(owner, u, z, torch.maximum(du, step))
-                    albedo = albedo + 0.3 * glass[:, None] * sky_mean
-                    lam = lam_face.clamp(min=0)
-                elif kind_value == _CAR:
-                    roof = g_p > col("lo2")
-                    albedo = materials.shade_car(car_rgb[owner], z, step, roof, sky_mean)
-                    lam = torch.where(roof, sun_dir[2], lam_face).clamp(min=0)
-                else:
-                    rad = torch.where(crown, col("crown_r"), col("trunk_r")).clamp(min=1e-3)
-                    depth_in = torch.sqrt((rad**2 - col("b") ** 2).clamp(min=0))
-                    nx = (-col("px") - depth_in * hd[:, 0]) / rad
-                    ny = (-col("py") - depth_in * hd[:, 1]) / rad
-                    nz = torch.where(crown, (z - col("zc")) / col("hh").clamp(min=1e-3),
-                                     torch.zeros_like(nx))  # fmt: skip
-                    n3 = torch.stack([nx, ny, nz], 1)
-                    n3 = n3 / torch.linalg.norm(n3, dim=1, keepdim=True).clamp(min=1e-6)
-                    albedo = materials.shade_round(self._round_style[owner], z, crown,
-                                                   torch.atan2(ny, nx), self.noise, cond.season)
-                    lam = 0.25 + 0.75 * (n3 @ sun_dir).clamp(min=0)
-                dist = d_p * torch.sqrt(rho_p**2 + g_p**2) / rho_p
-                finish(b, i, j, albedo * (amb + sun * lam[:, None]), dist, int(kind_value))
-
-        # ---- ground
-        open_px = (~solid) & needed
-        idx = torch.nonzero((open_px & (g < 0)).view(-1), as_tuple=True)[0]
-        b, i, j = unflat(idx)
+    def _shade_ground(self, canvas: _Canvas, frame, cond: Condition, below, beta, gamma,
+                      rho) -> list[torch.Tensor]:
+        """Shade the ``below`` (B, Hc, Wc) open pixels (no solid, below the horizon) whose
+        ground point lies within ``max_distance``: the baked ground map, box-filtered over each
+        pixel's footprint. The others (b, i, j), for the sky."""
+        light = canvas.light
+        hc = frame[:, 0]
+        idx = torch.nonzero(below.view(-1), as_tuple=True)[0]
+        b, i, j = canvas.unflat(idx)
         lam_g = hc[b] / (-gamma[i])
-        on_ground = lam_g * rho[j] < dmax
+        on_ground = lam_g * rho[j] < self.max_distance
         far = [x[~on_ground] for x in (b, i, j)]
         sel = torch.nonzero(on_ground, as_tuple=True)[0]
         if len(sel):
@@ -581,31 +638,37 @@ class Renderer:
                 self.ground_map.period, self.noise.sample(gx * 4.0, gy * 4.0, (2,))[:, 0],
                 cond.season,
             )  # fmt: skip
-            light = amb + sun * max(float(sun_dir[2]), 0.0)
+            lit = light.amb + light.sun * max(float(light.sun_dir[2]), 0.0)
             label = None
-            if labels is not None:
+            if canvas.labels is not None:
                 label = torch.where(offset.abs() < ROAD_HALF_WIDTH, LABELS["road"],
                                     LABELS["ground"]).to(torch.uint8)
-            finish(b, i, j, albedo * light, lam_g * torch.sqrt(rho_p**2 + g_p**2), label)
+            canvas.write(b, i, j, albedo * lit, lam_g * torch.sqrt(rho_p**2 + g_p**2), label)
+        return far
 
-        # ---- sky (and ground beyond max_distance)
-        idx = torch.nonzero((open_px & (g >= 0)).view(-1), as_tuple=True)[0]
-        b, i, j = (torch.cat([x, y]) for x, y in zip(unflat(idx), far, strict=True))
-        if len(b):
-            g_p, b_p, rho_p = gamma[i], beta[j], rho[j]
-            fr = frame[b]
-            norm = torch.sqrt(rho_p**2 + g_p**2)
-            dx = (fr[:, 3] + b_p * fr[:, 5]) / norm
-            dy = (fr[:, 4] + b_p * fr[:, 6]) / norm
-            dz = g_p / norm
-            colour = horizon + (zenith - horizon) * torch.sqrt(dz.clamp(min=0))[:, None]
-            cos_sun = dx * sun_dir[0] + dy * sun_dir[1] + dz * sun_dir[2]
-            glow = torch.exp(60.0 * (cos_sun - 1)) * 0.6 + torch.exp(6.0 * (cos_sun - 1)) * 0.15
-            colour = colour + glow[:, None] * sun_rgb * (1 - cond.cloud_cover)
-            colour = self._clouds(colour, fr, dx, dy, dz, cond, sun, amb)
-            finish(b, i, j, colour, torch.full_like(dz, math.inf), LABELS["sky"])
-        level = out.view(nb, self.level_h, self.level_w, 3).permute(0, 3, 1, 2)
-        return level, None if labels is None else labels.view(nb, self.level_h, self.level_w)
+    def _shade_sky(self, canvas: _Canvas, frame, cond: Condition, above, far, beta, gamma,
+                   rho) -> None:
+        """Shade the sky at the ``above`` (B, Hc, Wc) open pixels (no solid, at or above the
+        horizon) and at the ``far`` ground pixels beyond ``max_distance``: the gradient from
+        horizon to zenith, the sun's glow, the clouds."""
+        light = canvas.light
+        idx = torch.nonzero(above.view(-1), as_tuple=True)[0]
+        b, i, j = (torch.cat([x, y]) for x, y in zip(canvas.unflat(idx), far, strict=True))
+        if not len(b):
+            return
+        g_p, b_p, rho_p = gamma[i], beta[j], rho[j]
+        fr = frame[b]
+        norm = torch.sqrt(rho_p**2 + g_p**2)
+        dx = (fr[:, 3] + b_p * fr[:, 5]) / norm
+        dy = (fr[:, 4] + b_p * fr[:, 6]) / norm
+        dz = g_p / norm
+        sun_dir, horizon = light.sun_dir, light.horizon
+        colour = horizon + (light.zenith - horizon) * torch.sqrt(dz.clamp(min=0))[:, None]
+        cos_sun = dx * sun_dir[0] + dy * sun_dir[1] + dz * sun_dir[2]
+        glow = torch.exp(60.0 * (cos_sun - 1)) * 0.6 + torch.exp(6.0 * (cos_sun - 1)) * 0.15
+        colour = colour + glow[:, None] * light.sun_rgb * (1 - cond.cloud_cover)
+        colour = self._clouds(colour, fr, dx, dy, dz, cond, light.sun, light.amb)
+        canvas.write(b, i, j, colour, torch.full_like(dz, math.inf), LABELS["sky"])
 
     def _clouds(self, colour, fr, dx, dy, dz, cond: Condition, sun, amb):
         """Blend a cloud layer at ``_CLOUD_HEIGHT`` (a function of world position, moved by the
