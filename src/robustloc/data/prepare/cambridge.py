@@ -44,8 +44,8 @@ from robustloc.data.prepare.writer import (
     begin_sequence,
     common_image_size,
     finish_sequence,
-    list_raw_folders,
     run_parallel,
+    select_raw_folders,
 )
 from robustloc.geometry import matrix_to_quaternion, quaternion_to_matrix
 
@@ -216,11 +216,6 @@ def prepare_sequence(
     return seq_dir
 
 
-def find_scenes(raw_root: str | os.PathLike) -> list[str]:
-    """Names of the folders under ``raw_root`` that hold a ``dataset_train.txt``."""
-    return list_raw_folders(raw_root, SPLIT_FILES["train"], "Cambridge Landmarks")
-
-
 def prepare_cambridge(
     raw_root: str | os.PathLike,
     out_root: str | os.PathLike,
@@ -231,16 +226,8 @@ def prepare_cambridge(
 ) -> list[Path]:
     """Prepare the scenes of ``raw_root`` (default: all found) as
     ``out_root/cambridge_<Scene>``, one prepared sequence per ``seqN``."""
-    found = find_scenes(raw_root)
-    names = scenes or found
-    if not names:
-        raise FileNotFoundError(f"{raw_root}: no scene folder with {SPLIT_FILES['train']} "
-                                f"(expected {_LAYOUT})")
-    unknown = [s for s in names if s not in found]
-    if unknown:
-        raise FileNotFoundError(
-            f"{Path(raw_root) / unknown[0]}: not a Cambridge Landmarks scene folder with "
-            f"{SPLIT_FILES['train']} (found: {', '.join(found) or 'none'})")
+    names = select_raw_folders(raw_root, scenes, SPLIT_FILES["train"], "Cambridge Landmarks",
+                               "scene", _LAYOUT, known_only=True)
     out = []
     for scene in names:
         scene_dir = Path(raw_root) / scene

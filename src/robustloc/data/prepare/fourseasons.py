@@ -56,8 +56,8 @@ from robustloc.data.prepare.writer import (
     common_image_size,
     finish_sequence,
     is_finished,
-    list_raw_folders,
     run_parallel,
+    select_raw_folders,
 )
 from robustloc.textfiles import read_lines
 
@@ -407,11 +407,6 @@ def prepare_recording(
     return seq_dir
 
 
-def find_recordings(raw_root: str | os.PathLike) -> list[str]:
-    """Names of the folders under ``raw_root`` that hold a ``times.txt``."""
-    return list_raw_folders(raw_root, "times.txt", "4Seasons")
-
-
 def prepare_fourseasons(
     raw_root: str | os.PathLike,
     out_root: str | os.PathLike,
@@ -423,9 +418,7 @@ def prepare_fourseasons(
 ) -> list[Path]:
     """Prepare recordings of ``raw_root`` (default: all) as ``out_root/scene/<paper name>``, all
     in the scene's one environment frame (:func:`scene_frame`, else the first recording's ENU)."""
-    names = sorted(recordings or find_recordings(raw_root))
-    if not names:
-        raise FileNotFoundError(f"{raw_root}: no recording folder with times.txt found")
+    names = sorted(select_raw_folders(raw_root, recordings, "times.txt", "4Seasons", "recording"))
     scene_dir = Path(out_root) / scene
     frame = scene_frame(scene_dir)
     if frame is None:

@@ -49,8 +49,8 @@ from robustloc.data.prepare.writer import (
     common_image_size,
     finish_sequence,
     is_finished,
-    list_raw_folders,
     run_parallel,
+    select_raw_folders,
     timestamped_pngs,
 )
 from robustloc.textfiles import read_lines
@@ -422,11 +422,6 @@ def prepare_traversal(
     return seq_dir
 
 
-def find_traversals(raw_root: str | os.PathLike) -> list[str]:
-    """Names of the folders under ``raw_root`` that hold a ``stereo.timestamps``."""
-    return list_raw_folders(raw_root, "stereo.timestamps", "RobotCar")
-
-
 def prepare_robotcar(
     raw_root: str | os.PathLike,
     out_root: str | os.PathLike,
@@ -438,9 +433,7 @@ def prepare_robotcar(
     progress: bool = True,
 ) -> list[Path]:
     """Prepare the traversals ``sequences`` (default: all) of ``raw_root`` as ``out_root/scene``."""
-    names = sequences or find_traversals(raw_root)
-    if not names:
-        raise FileNotFoundError(f"{raw_root}: no traversal folder with stereo.timestamps found")
+    names = select_raw_folders(raw_root, sequences, "stereo.timestamps", "RobotCar", "traversal")
     return [
         prepare_traversal(Path(raw_root) / name, Path(out_root) / scene / name, image_size,
                           models_dir, workers, progress)

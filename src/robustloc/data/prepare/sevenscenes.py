@@ -30,8 +30,8 @@ from robustloc.data.prepare.writer import (
     begin_sequence,
     common_image_size,
     finish_sequence,
-    list_raw_folders,
     run_parallel,
+    select_raw_folders,
 )
 
 log = logging.getLogger("robustloc.prepare")
@@ -181,11 +181,6 @@ def scene_splits(scene_dir: Path) -> dict[str, str]:
     return out
 
 
-def find_scenes(raw_root: str | os.PathLike) -> list[str]:
-    """Names of the folders under ``raw_root`` that hold a ``TrainSplit.txt``."""
-    return list_raw_folders(raw_root, SPLIT_FILES["train"], "7-Scenes")
-
-
 def prepare_sevenscenes(
     raw_root: str | os.PathLike,
     out_root: str | os.PathLike,
@@ -196,16 +191,8 @@ def prepare_sevenscenes(
 ) -> list[Path]:
     """Prepare the scenes of ``raw_root`` (default: all found) as ``out_root/7scenes_<scene>``,
     every sequence that a split file names."""
-    found = find_scenes(raw_root)
-    names = scenes or found
-    if not names:
-        raise FileNotFoundError(f"{raw_root}: no scene folder with {SPLIT_FILES['train']} "
-                                f"(expected {_LAYOUT})")
-    unknown = [s for s in names if s not in found]
-    if unknown:
-        raise FileNotFoundError(
-            f"{Path(raw_root) / unknown[0]}: not a 7-Scenes scene folder with "
-            f"{SPLIT_FILES['train']} (found: {', '.join(found) or 'none'})")
+    names = select_raw_folders(raw_root, scenes, SPLIT_FILES["train"], "7-Scenes", "scene",
+                               _LAYOUT, known_only=True)
     out = []
     for scene in names:
         scene_dir = Path(raw_root) / scene

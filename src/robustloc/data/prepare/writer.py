@@ -204,5 +204,25 @@ def list_raw_folders(raw_root: str | os.PathLike, marker: str, dataset: str) -> 
     return sorted(p.name for p in raw_root.iterdir() if (p / marker).is_file())
 
 
+def select_raw_folders(raw_root: str | os.PathLike, requested: Sequence[str] | None,
+                       marker: str, dataset: str, what: str, expected: str | None = None,
+                       known_only: bool = False) -> list[str]:
+    """The folders of ``raw_root`` to prepare: ``requested``, else every one that holds a file
+    ``marker`` (:func:`list_raw_folders`). ``FileNotFoundError`` where there is none and, with
+    ``known_only``, for a requested folder that holds no ``marker``; the messages call a folder
+    a ``what`` (``"scene"``, ``"traversal"``) of ``dataset`` and name the ``expected`` layout."""
+    found = list_raw_folders(raw_root, marker, dataset) if known_only or not requested else []
+    names = list(requested or found)
+    if not names:
+        hint = f"(expected {expected})" if expected else "found"
+        raise FileNotFoundError(f"{raw_root}: no {what} folder with {marker} {hint}")
+    unknown = [name for name in names if known_only and name not in found]
+    if unknown:
+        raise FileNotFoundError(
+            f"{Path(raw_root) / unknown[0]}: not a {dataset} {what} folder with {marker} "
+            f"(found: {', '.join(found) or 'none'})")
+    return names
+
+
 def default_workers() -> int:
     return max(1, min(8, (os.cpu_count() or 1)))
