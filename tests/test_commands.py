@@ -42,13 +42,45 @@ def test_help_exits_0_and_a_bad_option_exits_2(name):
     assert "Traceback" not in bad.stderr
 
 
-@pytest.mark.parametrize("name", sorted(LIGHT))
-def test_help_does_not_import_lightning(name):
-    module, _, function = SCRIPTS[name].partition(":")
-    code = (f"import sys; sys.argv = ['{name}', '--help']; from {module} import {function}\n"
-            f"try:\n    {function}()\nexcept SystemExit:\n    pass\n"
-            "print('lightning' in sys.modules, 'lightning.pytorch' in sys.modules)")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.strip().splitlines()[-1] == "False False"
+# Run in one interpreter: each script's --help, a bad option and (the Lightning CLI) no subcommand,
+# with the modules each one newly imported. Heavy modules are imported once per process, so the
+# first script that imports torch is the one named.
+_PROBE = """
+import contextlib, importlib, io, json, sys
+scripts = json.loads(sys.argv[1])
+report = []
+for name, target in scripts.items():
+    module, _, function = target.partition(":")
+    before = set(sys.modules)
+    calls = [["--help"], ["--no-such-option"]] + ([[]] if name == "robustloc" else [])
+    codes = []
+    for args in calls:
+        sys.argv = [name, *args]
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            try:
+                code = getattr(importlib.import_module(module), function)()
+            except SystemExit as exc:
+                code = exc.code
+        codes.append(code)
+    heavy = sorted(m for m in set(sys.modules) - before if m in ("torch", "lightning"))
+    report.append([name, codes, heavy])
+print(json.dumps(report))
+"""
+
+
+def test_help_and_bad_options_answer_before_torch_is_imported():
+    """``--help`` and an argument error of every console script return without importing torch
+    or Lightning (both cost tens of seconds on a loaded machine); the ``robustloc`` Lightning CLI
+    answers its top-level ``--help`` and a missing subcommand the same way."""
+    import json
+
+    done = subprocess.run([sys.executable, "-c", _PROBE, json.dumps(SCRIPTS)], capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert {name for name, _, _ in report} == set(SCRIPTS)
+    for name, codes, _ in report:
+        assert codes[0] in (0, None), f"{name} --help exited {codes[0]}"
+        assert codes[1] not in (0, None), f"{name} --no-such-option exited {codes[1]}"
+        assert all(c not in (0, None) for c in codes[2:]), f"{name} without a subcommand: {codes}"
+    assert [(name, heavy) for name, _, heavy in report if heavy] == []

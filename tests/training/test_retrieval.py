@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 from robustloc.models.backbone import ResNetBackbone
 from robustloc.models.baselines import PoseNet
 from robustloc.training.configs import CONFIG_DIR
-from robustloc.training.retrieval import (
+from robustloc.training.retrieval_baselines import (
     descriptors,
     evaluate,
     frame_dataset,
@@ -96,7 +96,7 @@ def _run(tiny_root: Path, run_dir: Path, *extra: str) -> subprocess.CompletedPro
 
 def _run_here(tiny_root: Path, run_dir: Path, *extra: str) -> dict:
     """``robustloc-retrieval``'s job in-process; its ``results.json``."""
-    from robustloc.training.retrieval import run
+    from robustloc.training.retrieval_baselines import run
 
     given = [f"data_root={tiny_root}", *DATA, *extra]
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
@@ -158,7 +158,7 @@ def test_a_run_folder_stands_for_its_best_checkpoint_and_extra_tests_are_scored(
 
 def test_test_sets_sharing_the_training_frames_describe_them_once(datamodule, tiny_root,
                                                                    monkeypatch):
-    import robustloc.training.retrieval as retrieval
+    import robustloc.training.retrieval_baselines as retrieval
 
     torch.manual_seed(0)
     backbone = ResNetBackbone("resnet18")
@@ -183,7 +183,7 @@ def test_test_sets_sharing_the_training_frames_describe_them_once(datamodule, ti
 
 def test_a_checkpoint_alone_gives_its_trunk_and_window(tiny_root, tiny_run, tmp_path):
     from robustloc.inference.checkpoint import load_checkpoint
-    from robustloc.training.retrieval import run
+    from robustloc.training.retrieval_baselines import run
 
     best = Path(json.loads((tiny_run / "results.json").read_text())["best_ckpt"])
     ckpt = tmp_path / "alone" / "model.ckpt"

@@ -24,18 +24,7 @@ import math
 import sys
 from pathlib import Path
 
-import torch
-
 from robustloc.atomic import atomic_write
-from robustloc.data.corruptions import DEFAULT_KINDS, parse_kinds
-from robustloc.inference.checkpoint import build_test_dataset, load_checkpoint
-from robustloc.inference.robustness import (
-    corruption_errors,
-    evaluate_grid,
-    markdown_table,
-    plot_curves,
-)
-from robustloc.inference.sequence import NonFiniteOutputError
 from robustloc.options import ListAction
 
 __all__ = ["main", "model_name"]
@@ -71,15 +60,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", help="prepared scene (default: the checkpoint's)")
     p.add_argument("--sequences", action=ListAction,
                    help="test sequences, space- or comma-separated (default: the checkpoint's)")
-    p.add_argument("--corruptions", action=ListAction, default=list(DEFAULT_KINDS),
-                   help="kinds, space- or comma-separated, 'default', 'all', or 'none' (clean "
-                        f"only); default: {' '.join(DEFAULT_KINDS)}")
+    p.add_argument("--corruptions", action=ListAction, default=["default"],
+                   help="kinds, space- or comma-separated, 'default' (the twelve in bold in "
+                        "docs/robustness.md), 'all', or 'none' (clean only); "
+                        "default: default")
     p.add_argument("--severities", action=ListAction, type=int, default=[1, 2, 3, 4, 5],
                    help="severities 1..5, space- or comma-separated (0, the clean set, is "
                         "always measured)")
     p.add_argument("--seed", type=int, default=0, help="corruption seed (default 0)")
     p.add_argument("--out", default="robustness", help="output folder (default: robustness/)")
-    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    p.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
     p.add_argument("--frame-batch", type=int, default=32)
     p.add_argument("--window-batch", type=int, default=32)
     p.add_argument("--num-workers", type=int, default=0,
@@ -140,6 +130,20 @@ def _mce_table(summary: dict[str, dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``robustloc-robustness``; returns the exit status."""
     args = _parser().parse_args(argv)
+    # Imported after parsing: --help and argument errors answer without loading torch.
+    import torch
+
+    from robustloc.data.corruptions import parse_kinds
+    from robustloc.inference.checkpoint import build_test_dataset, load_checkpoint
+    from robustloc.inference.robustness import (
+        corruption_errors,
+        evaluate_grid,
+        markdown_table,
+        plot_curves,
+    )
+    from robustloc.inference.sequence import NonFiniteOutputError
+
+    device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
     try:
         kinds = parse_kinds(",".join(args.corruptions))
         bad = [s for s in args.severities if s not in range(0, 6)]
@@ -149,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         sequences = args.sequences or None
         loaded = []
         for name, ckpt, cfg in models:
-            model = load_checkpoint(ckpt, cfg, args.device)
+            model = load_checkpoint(ckpt, cfg, device)
             dataset, described = build_test_dataset(model, args.root, args.scene, sequences)
             loaded.append((name, ckpt, model, dataset, described))
     except (OSError, ValueError) as err:

@@ -21,24 +21,14 @@ import argparse
 import json
 import sys
 from pathlib import Path
-
-import numpy as np
-import torch
+from typing import TYPE_CHECKING
 
 from robustloc.atomic import atomic_write
-from robustloc.data.images import save_png
-from robustloc.data.synthetic.labels import CLASSES, render_labels
-from robustloc.inference.checkpoint import build_test_dataset, load_checkpoint
 from robustloc.inference.robustness_cli import model_name
-from robustloc.inference.salience import (
-    METHOD,
-    class_shares,
-    input_gradient_salience,
-    labels_to_input,
-    overlay,
-    unnormalise,
-)
 from robustloc.options import ListAction
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["main", "share_table"]
 
@@ -83,7 +73,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-labels", action="store_true",
                    help="overlays only, no class table (also for non-synthetic data)")
     p.add_argument("--out", default="salience", help="output folder (default: salience/)")
-    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    p.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
     return p
 
 
@@ -94,6 +84,8 @@ def _is_synthetic(seq) -> bool:
 def _render_missing(dataset, items: np.ndarray, cache: dict, trajectory_dir: str | None) -> None:
     """Render the labels of the centre frames of ``items`` not in ``cache`` (one scene plan and
     renderer per sequence)."""
+    from robustloc.data.synthetic.labels import render_labels
+
     wanted: dict[int, list[int]] = {}
     for i in items.tolist():
         seq_id, frames = dataset.window(i)
@@ -110,6 +102,23 @@ def _render_missing(dataset, items: np.ndarray, cache: dict, trajectory_dir: str
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``robustloc-salience``; returns the exit status."""
     args = _parser().parse_args(argv)
+    # Imported after parsing: --help and argument errors answer without loading torch.
+    import numpy as np
+    import torch
+
+    from robustloc.data.images import save_png
+    from robustloc.data.synthetic.labels import CLASSES
+    from robustloc.inference.checkpoint import build_test_dataset, load_checkpoint
+    from robustloc.inference.salience import (
+        METHOD,
+        class_shares,
+        input_gradient_salience,
+        labels_to_input,
+        overlay,
+        unnormalise,
+    )
+
+    device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
     out = Path(args.out)
     try:
         if args.frames < 1 or args.batch < 1:
@@ -125,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         raw_labels: dict[tuple[str, int], np.ndarray] = {}
         shares, frames_used = {}, []
         for name, ckpt, cfg in zip(names, checkpoints, configs, strict=True):
-            loaded = load_checkpoint(ckpt, cfg, args.device)
+            loaded = load_checkpoint(ckpt, cfg, device)
             dataset, described = build_test_dataset(loaded, args.root, args.scene, sequences)
             items = np.unique(np.linspace(0, len(dataset) - 1, args.frames).round().astype(int))
             labelled = not args.no_labels and all(_is_synthetic(s) for s in dataset.sequences)

@@ -20,17 +20,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
-import torch
-
-from robustloc.data.transforms import FrameTransform
-from robustloc.inference.checkpoint import load_checkpoint
-from robustloc.inference.recording import StreamRecording
-from robustloc.inference.sequence import NonFiniteOutputError
-from robustloc.inference.sources import iter_frames, timestamp_seconds
-from robustloc.inference.streaming import WINDOWS, StreamingLocalizer
 from robustloc.options import add_deprecated, positive_int
-from robustloc.trajectory import format_tum, write_tum
 
 __all__ = ["main"]
 
@@ -46,7 +36,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="a folder of images (ordered by integer name or natural order) or a video")
     p.add_argument("--out", help="TUM trajectory file to write (required)")
     add_deprecated(p, "--output", "--out", "out")
-    p.add_argument("--window", choices=WINDOWS, default="causal",
+    # robustloc.inference.streaming.WINDOWS, written out: --help and its errors need no torch.
+    p.add_argument("--window", choices=("causal", "centred"), default="causal",
                    help="causal: past frames only, no delay; centred: training's windows, "
                         "delayed by (n_frames // 2) * skip frames (default: causal)")
     p.add_argument("--n-frames", type=positive_int,
@@ -56,7 +47,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--image-size", type=positive_int,
                    help="shorter side after resizing (default: the checkpoint's)")
     p.add_argument("--crop-size", type=positive_int, help="centre crop (default: the checkpoint's)")
-    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    p.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
     p.add_argument("--live", action="store_true", help="print each pose (TUM line) when emitted")
     p.add_argument("--rerun", metavar="OUT.rrd",
                    help="also write a rerun recording: each frame, the estimated and (for a "
@@ -75,8 +66,21 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.out is None:
         parser.error("the following arguments are required: --out")
+    # Imported after parsing: --help and argument errors answer without loading torch.
+    import numpy as np
+    import torch
+
+    from robustloc.data.transforms import FrameTransform
+    from robustloc.inference.checkpoint import load_checkpoint
+    from robustloc.inference.recording import StreamRecording
+    from robustloc.inference.sequence import NonFiniteOutputError
+    from robustloc.inference.sources import iter_frames, timestamp_seconds
+    from robustloc.inference.streaming import StreamingLocalizer
+    from robustloc.trajectory import format_tum, write_tum
+
+    device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
     try:
-        loaded = load_checkpoint(args.checkpoint, args.config, args.device)
+        loaded = load_checkpoint(args.checkpoint, args.config, device)
         window = loaded.window(n_frames=args.n_frames, skip=args.skip,
                                image_size=args.image_size, crop_size=args.crop_size)
         n_frames, skip = window["n_frames"], window["skip"]

@@ -39,22 +39,18 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import lightning
-import numpy as np
-import torch
-import yaml
-
-from robustloc.data.poses import PoseStats
-from robustloc.inference.checkpoint import CONFIG_KEY
-from robustloc.losses import RobustLocLoss
-from robustloc.models import RobustLoc, load_reference_state_dict
-from robustloc.models.reference_weights import (
-    REFERENCE_LOSS_KEYS,
-    reference_model_settings,
-    unwrap_reference_checkpoint,
-)
 from robustloc.options import positive_int
+
+if TYPE_CHECKING:
+    import torch
+
+    from robustloc.data.poses import PoseStats
+    from robustloc.losses import RobustLocLoss
+
+# torch, Lightning and the networks are imported by the functions that use them, so that
+# --help and argument errors answer without loading them.
 
 __all__ = ["convert_reference", "main"]
 
@@ -64,6 +60,10 @@ FORMATS = ("reference",)
 def read_pose_stats(path: str | os.PathLike) -> PoseStats:
     """Translation statistics from the authors' ``pose_stats.txt`` (2 rows of 3 numbers: mean,
     standard deviation) or a robustloc ``pose_stats.json``."""
+    import numpy as np
+
+    from robustloc.data.poses import PoseStats
+
     path = Path(path)
     if path.suffix == ".json":
         return PoseStats.load(path)
@@ -80,6 +80,10 @@ def read_pose_stats(path: str | os.PathLike) -> PoseStats:
 
 
 def _loss_state(payload: object, loss: RobustLocLoss, where: Path) -> dict[str, torch.Tensor]:
+    import torch
+
+    from robustloc.models.reference_weights import REFERENCE_LOSS_KEYS
+
     criterion = payload.get("criterion_state_dict") if isinstance(payload, dict) else None
     if criterion:
         for theirs, ours in REFERENCE_LOSS_KEYS.items():
@@ -96,6 +100,18 @@ def convert_reference(source: str | os.PathLike, out: str | os.PathLike,
                       = None, data: dict | None = None) -> dict:
     """Convert the authors' checkpoint ``source`` (see the module docstring); returns the
     written checkpoint."""
+    import lightning
+    import torch
+    import yaml
+
+    from robustloc.inference.checkpoint import CONFIG_KEY
+    from robustloc.losses import RobustLocLoss
+    from robustloc.models import RobustLoc, load_reference_state_dict
+    from robustloc.models.reference_weights import (
+        reference_model_settings,
+        unwrap_reference_checkpoint,
+    )
+
     source, out = Path(source), Path(out)
     if not source.is_file():
         raise FileNotFoundError(f"{source}: checkpoint not found")
