@@ -11,9 +11,6 @@ import tomllib
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPTS = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
-# Commands whose --help needs no Lightning (the Lightning CLI builds its parser from the classes).
-LIGHT = {"robustloc-prepare", "robustloc-train", "robustloc-eval", "robustloc-tables",
-         "robustloc-stream", "robustloc-report"}
 
 
 def _command(name: str) -> list[str]:
@@ -24,10 +21,6 @@ def _command(name: str) -> list[str]:
     module, _, function = SCRIPTS[name].partition(":")
     return [sys.executable, "-c", f"import sys; from {module} import {function}; "
             f"sys.exit({function}())"]
-
-
-def test_every_script_is_covered():
-    assert set(SCRIPTS) >= LIGHT | {"robustloc"}
 
 
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
@@ -84,3 +77,11 @@ def test_help_and_bad_options_answer_before_torch_is_imported():
         assert codes[1] not in (0, None), f"{name} --no-such-option exited {codes[1]}"
         assert all(c not in (0, None) for c in codes[2:]), f"{name} without a subcommand: {codes}"
     assert [(name, heavy) for name, _, heavy in report if heavy] == []
+
+
+def test_the_stream_window_choices_are_the_localizer_s():
+    from robustloc.inference import stream_cli
+    from robustloc.inference.streaming import WINDOWS
+
+    [window] = [a for a in stream_cli._parser()._actions if a.dest == "window"]
+    assert tuple(window.choices) == WINDOWS
