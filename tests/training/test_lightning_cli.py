@@ -172,3 +172,34 @@ def test_data_settings_other_than_the_fit_s_are_named(tiny_root, tmp_path):
     assert fit_data_differences(ckpt, other) == ["data.n_frames: 5 here, 3 in the fit",
                                                  "data.image_size: 128 here, 32 in the fit"]
     assert fit_data_differences(tmp_path / "elsewhere" / "x.ckpt", other) == []
+
+
+def test_an_unprepared_synthetic_scene_names_the_command_that_renders_it(tmp_path, capsys):
+    config = _config(tmp_path / "data", tmp_path / "run")
+    assert main(["fit", "--config", str(config)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"robustloc fit: error: {tmp_path / 'data' / 'synth_loop'}: prepared scene "
+                       "not found; render it with: robustloc-prepare synthetic --scene synth_loop "
+                       f"--root {tmp_path / 'data'}")
+    assert "Traceback" not in "\n".join(err)
+
+
+def test_the_front_hands_a_subcommand_or_a_config_file_to_lightning(monkeypatch, capsys):
+    import robustloc.training.lightning_cli as lightning_cli
+    from robustloc.training import cli
+
+    handed = []
+    monkeypatch.setattr(lightning_cli, "main", lambda argv: handed.append(argv) or 0)
+    for argv in (["fit", "--trainer.max_steps=1"], ["--config", "run.yaml"], ["-c=run.yaml"],
+                 ["--print_config"]):
+        assert cli.main(argv) == 0
+    assert handed == [["fit", "--trainer.max_steps=1"], ["--config", "run.yaml"],
+                      ["-c=run.yaml"], ["--print_config"]]
+    with pytest.raises(SystemExit) as helped:
+        cli.main(["--help"])
+    assert helped.value.code == 0
+    assert all(name in capsys.readouterr().out for name in cli.SUBCOMMANDS)
+    with pytest.raises(SystemExit) as bare:
+        cli.main([])
+    assert bare.value.code == 2 and len(handed) == 4
+    assert set(cli.SUBCOMMANDS) == set(RobustLocCLI.subcommands())

@@ -28,6 +28,8 @@ from lightning.pytorch.cli import ArgsType, LightningArgumentParser, LightningCL
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
 from robustloc.data.datamodule import PoseDataModule
+from robustloc.data.layout import SceneNotFoundError
+from robustloc.data.prepare.command import prepare_hint
 from robustloc.inference.checkpoint import (
     DATA_KEYS,
     WINDOW_KEYS,
@@ -40,6 +42,7 @@ from robustloc.training.callbacks import (
     TUMPredictionWriter,
     preempting_signal,
 )
+from robustloc.training.cli import SUBCOMMANDS
 from robustloc.training.console import quiet_lightning_logs
 from robustloc.training.module import RobustLocModule
 
@@ -213,10 +216,17 @@ def run_cli(args: list[str] | None = None) -> RobustLocCLI:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of the ``robustloc`` console script; returns the exit status. A run stopped
+    """The ``robustloc`` console script once a subcommand is named (:mod:`robustloc.training.cli`
+    answers the rest); returns the exit status. A run stopped
     by SIGTERM or SIGUSR1 (after saving ``last.ckpt``) exits with 128 + the signal number."""
+    argv = list(sys.argv[1:] if args is None else args)
     try:
-        run_cli(args)
+        run_cli(argv)
+    except SceneNotFoundError as exc:
+        command = " ".join(["robustloc", *[a for a in argv if a in SUBCOMMANDS][:1]])
+        print(f"{command}: error: {exc}; {prepare_hint(exc.scene, exc.root)}", file=sys.stderr,
+              flush=True)
+        return 2
     except SIGTERMException as exc:
         stopped_by = preempting_signal(exc)
         print(f"robustloc: preempted by {stopped_by.name}", file=sys.stderr, flush=True)
