@@ -42,3 +42,45 @@ def test_list_items_are_converted_after_the_split(capsys):
     with pytest.raises(SystemExit) as info:
         _parser().parse_args(["--severities", "1,x"])
     assert info.value.code == 2 and "--severities" in capsys.readouterr().err
+
+
+def _command_parsers() -> dict[str, argparse.ArgumentParser]:
+    """The commands' own parsers (each builds without importing torch)."""
+    from robustloc.data.prepare import command, synthetic
+    from robustloc.inference import robustness_cli, salience_cli, stream_cli
+
+    return {"prepare": command.build_parser(), "synthetic": synthetic.build_parser(),
+            "stream": stream_cli._parser(), "robustness": robustness_cli._parser(),
+            "salience": salience_cli._parser()}
+
+
+@pytest.mark.parametrize(("name", "head", "option"), [
+    ("prepare", ["robotcar", "raw", "--scene", "s"], "--sequences"),
+    ("prepare", ["4seasons", "raw", "--scene", "s"], "--recordings"),
+    ("prepare", ["7scenes", "--raw", "raw"], "--scenes"),
+    ("prepare", ["cambridge", "--raw", "raw"], "--scenes"),
+    ("prepare", ["reference", "images", "poses", "--scene", "s"], "--sequences"),
+    ("prepare", ["perturb"], "--sequences"),
+    ("synthetic", [], "--sequences"),
+    ("robustness", ["--checkpoint", "a.ckpt"], "--sequences"),
+    ("salience", ["--checkpoint", "a.ckpt"], "--sequences")])
+def test_every_command_s_lists_are_the_same_space_or_comma_separated(name, head, option):
+    parser = _command_parsers()[name]
+    dest = option.lstrip("-")
+    spaced = parser.parse_args([*head, option, "a", "b", "c"])
+    commas = parser.parse_args([*head, option, "a,b", "c"])
+    assert getattr(spaced, dest) == getattr(commas, dest) == ["a", "b", "c"]
+
+
+@pytest.mark.parametrize(("name", "head", "old", "new", "dest"), [
+    ("stream", ["--checkpoint", "a.ckpt", "--input", "x"], "--output", "--out", "out"),
+    ("prepare", ["robotcar", "raw", "--scene", "s"], "--out", "--root", "root"),
+    ("prepare", ["perturb", "--sequences", "a"], "--out", "--root", "root"),
+])
+def test_a_command_s_old_spelling_still_works_and_says_so(name, head, old, new, dest, capsys):
+    parser = _command_parsers()[name]
+    assert getattr(parser.parse_args([*head, new, "x1"]), dest) == "x1"
+    assert capsys.readouterr().err == ""
+    assert getattr(parser.parse_args([*head, old, "x2"]), dest) == "x2"
+    [notice] = capsys.readouterr().err.splitlines()
+    assert notice.endswith(f": {old} is deprecated, use {new} (same meaning)")

@@ -336,7 +336,7 @@ def test_one_cell_of_each_table_runs_through_the_sweep_machinery(tmp_path, table
 def test_reproduce_dry_run_launches_only_missing_cells(tmp_path, capsys):
     sweeps = tmp_path / "sweeps"
     write_run(sweeps / "smoke", "graph", {"graph": "grid"}, test=errors(1.0, 1.0))
-    assert reproduce.main(["--scale", "smoke", "--sweeps-dir", str(sweeps), "--only", "graph",
+    assert reproduce.main(["--scale", "smoke", "--sweeps-root", str(sweeps), "--only", "graph",
                            "--only", "rotation", "--dry-run", "--no-data"]) == 0
     out = capsys.readouterr().out
     assert "[sweep] smoke/graph: 1 of 2 cells to run" in out
@@ -351,9 +351,13 @@ def test_reproduce_dry_run_at_the_cpu_scale_launches_every_seed_and_the_retrieva
     sweeps = tmp_path / "sweeps"
     write_run(sweeps / "cpu", "perturbed", {"data": "synth_loop", "seed": "1"}, scale="cpu",
               test=errors(1.0, 1.0))
+    # --sweeps-dir, the old spelling of --sweeps-root: the same folder, with a notice.
     assert reproduce.main(["--scale", "cpu", "--sweeps-dir", str(sweeps), "--only", "perturbed",
                            "--only", "retrieval", "--dry-run", "--no-data"]) == 0
-    out = capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert ("python -m robustloc.paper.reproduce: --sweeps-dir is deprecated, use --sweeps-root "
+            "(same meaning)") in err.splitlines()
+    assert f"runs {sweeps / 'cpu'};" in out
     # RobustLoc's seeds 0 and 2 (1 is done), the baselines a sweep per window size.
     assert "+sweep=cpu/perturbed data=synth_loop seed=0,2\n" in out
     assert ("+sweep=cpu/perturbed data=synth_loop data.n_frames=1 "
@@ -366,7 +370,7 @@ def test_reproduce_dry_run_at_the_cpu_scale_launches_every_seed_and_the_retrieva
 
 def test_reproduce_dry_run_launches_the_diagnosis_design(tmp_path, capsys):
     sweeps = tmp_path / "sweeps"
-    assert reproduce.main(["--scale", "cpu", "--sweeps-dir", str(sweeps), "--only", "diagnosis",
+    assert reproduce.main(["--scale", "cpu", "--sweeps-root", str(sweeps), "--only", "diagnosis",
                            "--dry-run", "--no-data"]) == 0
     out = capsys.readouterr().out
     seeds = ",".join(str(s) for s in range(8))

@@ -39,6 +39,7 @@ from omegaconf import OmegaConf
 
 from robustloc.atomic import atomic_write
 from robustloc.models.backbone import DEFAULT_PRETRAINED_DIR
+from robustloc.options import add_deprecated
 from robustloc.paper import published, render
 from robustloc.paper.provenance import code_version, platform
 from robustloc.paper.published import SCALES, RunCell, Scale
@@ -291,10 +292,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="smoke (synthetic, minutes on a CPU), cpu (synthetic evidence with "
                         "seeds, hours on a CPU) or paper (real data, GPUs); "
                         "default: $SCALE, else paper if $DATA_ROOT is set, else smoke")
-    parser.add_argument("--sweeps-dir", type=Path,
+    parser.add_argument("--sweeps-root", type=Path,
                         default=Path(os.environ.get("SWEEPS_DIR", "sweeps")),
-                        help="root of the sweep outputs (default: $SWEEPS_DIR or sweeps); runs "
-                        "go to <root>/<scale>/<sweep>/")
+                        help="root of the sweep outputs of every scale (default: $SWEEPS_DIR or "
+                        "sweeps); runs go to <root>/<scale>/<sweep>/, the folder that "
+                        "robustloc-tables --sweeps reads")
+    add_deprecated(parser, "--sweeps-dir", "--sweeps-root", "sweeps_root", type=Path)
     parser.add_argument("--out", type=Path, default=None,
                         help="where the tables go (default: tables/<scale>)")
     parser.add_argument("--only", action="append", choices=published.sweep_names(), metavar="SWEEP",
@@ -323,7 +326,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not (experiments / "sweep").is_dir():
         parser.error(f"--experiments {experiments}: no sweep/ folder of sweep configs (pass a "
                      "clone's experiments/ folder, or set $ROBUSTLOC_EXPERIMENTS to it)")
-    sweeps = args.sweeps_dir / scale
+    sweeps = args.sweeps_root / scale
     out = args.out or Path("tables") / scale
     data_root = Path(os.environ.get(*DATA_ROOTS[scale]))
     print(f"robustloc.paper.reproduce: scale {scale} ({why}); data {data_root}; runs {sweeps}; "
@@ -339,7 +342,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for line in check_paper_data(data_root, experiments):
                 print(f"[data] missing: {line}", flush=True)
 
-    env = {**os.environ, "SWEEPS_DIR": str(args.sweeps_dir)}
+    env = {**os.environ, "SWEEPS_DIR": str(args.sweeps_root)}
     if scale != "paper":
         env[DATA_ROOTS[scale][0]] = str(data_root)
     results = SweepResults(sweeps, scale)

@@ -246,8 +246,8 @@ def test_command_line_with_parallel_workers(raw_root, tmp_path, capsys):
     status = prepare_main(["robotcar", str(raw_root), "--out", str(tmp_path / "old"), "--scene",
                            "loop", "--image-size", "32", "--no-progress"])
     err = capsys.readouterr().err.strip()
-    assert status == 0 and err == ("robustloc-prepare: --out is deprecated, use --root (same "
-                                   "meaning)")
+    assert status == 0 and err == ("robustloc-prepare robotcar: --out is deprecated, use --root "
+                                   "(same meaning)")
     assert len(read_sequence(tmp_path / "old" / "loop" / "2014-06-26-08-53-56")) == N_IMAGES
 
 

@@ -20,20 +20,12 @@ from pathlib import Path
 
 from robustloc.data.layout import scene_lock
 from robustloc.data.prepare.writer import default_workers
-
-
-class _DeprecatedRoot(argparse.Action):
-    """``--out``, the old name of ``--root``: still accepted, with a one-line notice."""
-
-    def __call__(self, parser, namespace, values, option_string=None) -> None:
-        print(f"robustloc-prepare: {option_string} is deprecated, use --root (same meaning)",
-              file=sys.stderr)
-        namespace.root = values
+from robustloc.options import ListAction, add_deprecated
 
 
 def _root(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--root", default="data", help="prepared data root (default: data)")
-    parser.add_argument("--out", action=_DeprecatedRoot, help=argparse.SUPPRESS)
+    add_deprecated(parser, "--out", "--root", "root")
 
 
 def _common(parser: argparse.ArgumentParser, scene_required: bool = True) -> None:
@@ -58,14 +50,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("robotcar", help="raw Oxford RobotCar traversals (SDK format)")
     p.add_argument("raw", help="folder of traversals <date>/{stereo.timestamps,stereo/centre,gps}")
-    p.add_argument("--sequences", nargs="+", help="traversal names (default: all found)")
+    p.add_argument("--sequences", action=ListAction,
+                   help="traversal names, space- or comma-separated (default: all found)")
     p.add_argument("--models", help="SDK camera models folder: undistort the images, as the "
                    "public package was (without it the images stay distorted)")
     _common(p)
 
     p = sub.add_parser("4seasons", help="raw 4Seasons recordings")
     p.add_argument("raw", help="folder of recordings (each with times.txt, GNSSPoses.txt, ...)")
-    p.add_argument("--recordings", nargs="+", help="recording folder names (default: all found)")
+    p.add_argument("--recordings", action=ListAction,
+                   help="recording folder names, space- or comma-separated (default: all found)")
     _common(p)
 
     for source, dataset, example in (("7scenes", "Microsoft 7-Scenes", "chess"),
@@ -74,8 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--raw", required=True,
                        help=f"folder of the unzipped scene folders ({example}/, ...)")
         p.add_argument("--root", default="data", help="prepared data root (default: data)")
-        p.add_argument("--scenes", nargs="+",
-                       help=f"scene folder names, e.g. {example} (default: all found)")
+        p.add_argument("--scenes", action=ListAction,
+                       help=f"scene folder names, e.g. {example}, space- or comma-separated "
+                            "(default: all found)")
         p.add_argument("--image-size", type=int, default=128,
                        help="shorter image side after resizing (default: 128)")
         p.add_argument("--workers", type=int, default=default_workers(),
@@ -85,7 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reference", help="the public RobustLoc processed package")
     p.add_argument("images", help="folder of <sequence>/stereo/centre_128/<timestamp>.png")
     p.add_argument("poses", help="folder of <sequence>_tR.txt / <sequence>_tq.txt")
-    p.add_argument("--sequences", nargs="+", help="sequence names (default: all found)")
+    p.add_argument("--sequences", action=ListAction,
+                   help="sequence names, space- or comma-separated (default: all found)")
     p.add_argument("--image-folder", default="stereo/centre_128",
                    help="image folder inside each sequence (default: stereo/centre_128)")
     p.add_argument("--drop-trailing-images", action="store_true",
@@ -97,7 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default="robotcar_loop", help="source scene (default: robotcar_loop)")
     p.add_argument("--preset", choices=("medium", "hard"), default="medium")
     p.add_argument("--out-scene", help="new scene (default: <scene>_<preset>)")
-    p.add_argument("--sequences", nargs="+", required=True, help="sequences to corrupt (test)")
+    p.add_argument("--sequences", action=ListAction, required=True,
+                   help="sequences to corrupt (test), space- or comma-separated")
     p.add_argument("--severity", type=int, default=3, choices=range(1, 6), metavar="1..5")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-link", action="store_true",

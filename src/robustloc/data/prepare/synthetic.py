@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from robustloc.data.synthetic.scenes import SPLITS
+from robustloc.options import ListAction
 
 
 def build_parser(prog: str = "robustloc-prepare synthetic") -> argparse.ArgumentParser:
@@ -21,7 +22,8 @@ def build_parser(prog: str = "robustloc-prepare synthetic") -> argparse.Argument
     p.add_argument("--scene", action="append",
                    help=f"scene to render: {', '.join(SPLITS)} or 'all'; repeatable (default: "
                         "synth_loop). With --trajectory: the name of the custom scene")  # fmt: skip
-    p.add_argument("--sequences", nargs="+", help="only these sequences of the scene")
+    p.add_argument("--sequences", action=ListAction,
+                   help="only these sequences of the scene, space- or comma-separated")
     p.add_argument("--trajectory", action="append", default=[], metavar="FILE",
                    help="a _tR/_tq pose file to render along (repeatable): makes a custom scene "
                         "with one sequence per file, the town built around the first")  # fmt: skip
