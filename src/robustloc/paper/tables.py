@@ -9,11 +9,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from robustloc.paper.cells import Chained, RecordedCells
-from robustloc.paper.provenance import code_version, platform
 from robustloc.paper.published import SCALES, TABLES
-from robustloc.paper.render import SCALE_WARNINGS, MixedRuns, write_tables
-from robustloc.paper.sweeps import SweepResults, read_runs, trunk_weights
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -41,6 +37,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--table", action="append", choices=list(TABLES), dest="tables",
                         help="only this table (repeatable; default: all)")
     args = parser.parse_args(argv)
+    # Imported after parsing: --help and argument errors answer without loading torch.
+    from robustloc.paper.cells import Chained, RecordedCells
+    from robustloc.paper.provenance import code_version, platform
+    from robustloc.paper.render import SCALE_WARNINGS, MixedRuns, write_tables
+    from robustloc.paper.sweeps import SweepResults, read_runs, trunk_weights
+
     if args.scale not in SCALES:
         parser.error(f"SCALE={args.scale!r}: expected one of {', '.join(SCALES)}")
     if args.sweeps is None and not args.cells:

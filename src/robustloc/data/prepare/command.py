@@ -18,8 +18,6 @@ import logging
 import sys
 from pathlib import Path
 
-from robustloc.data.layout import scene_lock
-from robustloc.data.prepare.writer import default_workers
 from robustloc.options import ListAction, add_deprecated
 
 
@@ -33,7 +31,7 @@ def _common(parser: argparse.ArgumentParser, scene_required: bool = True) -> Non
     parser.add_argument("--scene", required=scene_required, help="prepared scene name")
     parser.add_argument("--image-size", type=int, default=128,
                         help="shorter image side after resizing (default: 128)")
-    parser.add_argument("--workers", type=int, default=default_workers(),
+    parser.add_argument("--workers", type=int,
                         help="parallel worker processes (default: CPU count, at most 8)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -73,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "(default: all found)")
         p.add_argument("--image-size", type=int, default=128,
                        help="shorter image side after resizing (default: 128)")
-        p.add_argument("--workers", type=int, default=default_workers(),
+        p.add_argument("--workers", type=int,
                        help="parallel worker processes (default: CPU count, at most 8)")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -99,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-link", action="store_true",
                    help="do not link the other sequences of the source scene into the new one")
-    p.add_argument("--workers", type=int, default=default_workers())
+    p.add_argument("--workers", type=int,
+                   help="parallel worker processes (default: CPU count, at most 8)")
     p.add_argument("--no-progress", action="store_true")
 
     p = sub.add_parser("check", help="verify a prepared copy: frame counts, image size, pose "
@@ -126,6 +125,12 @@ def _scene_dir(args: argparse.Namespace) -> Path | None:
 
 
 def _run(args: argparse.Namespace) -> None:
+    # Imported here, after parsing: --help and argument errors answer without loading torch.
+    from robustloc.data.layout import scene_lock
+    from robustloc.data.prepare.writer import default_workers
+
+    if args.workers is None:
+        args.workers = default_workers()
     scene_dir = _scene_dir(args)
     if scene_dir is None:
         _prepare(args)
