@@ -197,8 +197,8 @@ def test_the_front_hands_a_subcommand_or_a_config_file_to_lightning(monkeypatch,
                       ["-c=run.yaml"], ["--print_config"]]
     with pytest.raises(SystemExit) as helped:
         cli.main(["--help"])
-    assert helped.value.code == 0
-    assert all(name in capsys.readouterr().out for name in cli.SUBCOMMANDS)
+    helped_out = capsys.readouterr().out
+    assert helped.value.code == 0 and all(name in helped_out for name in cli.SUBCOMMANDS)
     with pytest.raises(SystemExit) as bare:
         cli.main([])
     assert bare.value.code == 2 and len(handed) == 4
