@@ -1,7 +1,7 @@
 """Does the validation split rank checkpoints the way the test does?
 
 For each ``data.val_split`` (``tail``: the last 10% of each training traversal; ``interleaved``:
-blocks spread over it, training windows centred half a window span away from them), train the
+blocks spread over it with half-span guards, docs/data.md), train the
 demo's model (``experiment=demo``: synth_loop at 64 px, ResNet18 from scratch, fixed steps),
 keep a checkpoint at every validation, test every checkpoint, and print the Spearman rank
 correlation between the validation and the test median translation error over the checkpoints.
