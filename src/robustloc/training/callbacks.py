@@ -187,10 +187,11 @@ class LastCheckpointOnException(Callback):
     """On an exception or a stopping signal during ``fit``, save the current state to
     ``<dirpath>/<filename>.ckpt``.
 
-    Lightning turns SIGTERM into a ``SIGTERMException`` after the current step; each of
-    ``stop_signals`` (default SIGUSR1, which SLURM sends ahead of the time limit with
-    ``--signal``) does the same here, raising :class:`Preempted`. Both are exceptions like any
-    other for this callback: the state is saved and training stops.
+    Lightning turns SIGTERM into a ``SIGTERMException`` after the current step (its metrics
+    logged, its validation run); each of ``stop_signals`` (default SIGUSR1, which SLURM sends
+    ahead of the time limit with ``--signal``) does the same here, raising :class:`Preempted` as
+    the next step begins (a signal after the last step stops nothing). Both are exceptions like
+    any other for this callback: the state is saved and training stops.
 
     Unlike Lightning's ``OnExceptionCheckpoint`` the file is kept after teardown, so it can be
     the same ``last.ckpt`` that :class:`LatestCheckpoint` writes: resuming from it continues at
@@ -243,9 +244,12 @@ class LastCheckpointOnException(Callback):
     def _on_signal(self, signum: int, frame: Any) -> None:
         self._received = signum
 
-    def on_train_batch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule,
-                           outputs: Any, batch: Any, batch_idx: int) -> None:
-        # All processes stop at the same step, as Lightning does for SIGTERM.
+    def on_train_batch_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule,
+                             batch: Any, batch_idx: int) -> None:
+        # Not at the end of the signalled step: Lightning logs that step's metrics (and runs a
+        # validation due) after on_train_batch_end, so raising there lost its metrics row. This
+        # batch is loaded and unused: the resume draws it again (see on_exception). All
+        # processes stop at the same step, as Lightning does for SIGTERM.
         if trainer.strategy.reduce_boolean_decision(self._received is not None, all=False):
             raise Preempted(self._received or signal.SIGUSR1)
 
