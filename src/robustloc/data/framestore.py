@@ -8,7 +8,10 @@
 The array holds the images exactly as :func:`~robustloc.data.images.read_frame` decodes them, in
 the order of ``poses.txt``, so a window gathered from it equals the window decoded from the PNGs
 bit for bit. The JSON record names the shape, the file size, a fingerprint of the PNGs (name,
-size and modification time of each) and the SHA-256 of the frames' bytes. A store whose record
+size and modification time of each) and the SHA-256 of the decoded frames' bytes. Before the
+record is written the whole array is read back from the file and hashed: a store whose file does
+not hold the bytes written (a failing disk or file system) is removed and refused with one
+:class:`FrameStoreError` naming it, never recorded as built. A store whose record
 is missing, whose shape, count or size disagrees with the PNGs, whose file is truncated, or
 whose sampled frames (:data:`SAMPLED_FRAMES`, spread over the sequence, decoded again at each
 open) differ from their PNGs (a store copied from another sequence, bytes overwritten) is
@@ -36,7 +39,8 @@ from robustloc.atomic import atomic_path, atomic_write
 from robustloc.data.images import read_png
 from robustloc.data.layout import PreparedSequence
 
-__all__ = ["FrameStore", "FrameStoreChangedError", "open_frame_store", "store_problem"]
+__all__ = ["FrameStore", "FrameStoreChangedError", "FrameStoreError", "open_frame_store",
+           "store_problem"]
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +49,11 @@ log = logging.getLogger(__name__)
 SAMPLED_FRAMES = 8
 
 
-class FrameStoreChangedError(ValueError):
+class FrameStoreError(ValueError):
+    """A frame store that cannot be made to hold its sequence's frames; one line naming it."""
+
+
+class FrameStoreChangedError(FrameStoreError):
     """The store's file changed under a running job (truncated, replaced); one line naming it."""
 
 
@@ -88,6 +96,15 @@ def _array_layout(path: Path) -> tuple[tuple[int, ...], np.dtype, int]:
         return shape, dtype, f.tell()
 
 
+def _data_sha256(path: Path) -> str:
+    """SHA-256 of the frames' bytes of a ``.npy`` store (everything after its header), read back
+    from the file."""
+    _, _, offset = _array_layout(path)
+    with open(path, "rb") as f:
+        f.seek(offset)
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
 def store_problem(seq: PreparedSequence) -> str | None:
     """Why the frame store of ``seq`` cannot be read (missing, stale, truncated), or None."""
     array, record, (height, width) = _paths(seq)
@@ -116,7 +133,8 @@ def store_problem(seq: PreparedSequence) -> str | None:
 
 
 def build(seq: PreparedSequence, workers: int = 4) -> Path:
-    """Decode every PNG of ``seq`` into its frame store (atomically); the array's path."""
+    """Decode every PNG of ``seq`` into its frame store (atomically), read it back and check its
+    full SHA-256 against the decoded frames', then write its record; the array's path."""
     array, record, (height, width) = _paths(seq)
     shape = (len(seq), 3, height, width)
     paths = seq.image_paths
@@ -142,9 +160,16 @@ def build(seq: PreparedSequence, workers: int = 4) -> Path:
                     digest.update(frame)
                     f.write(frame)
             f.flush()
+        written = _data_sha256(array)
+        if written != digest.hexdigest():
+            array.unlink(missing_ok=True)
+            raise FrameStoreError(
+                f"{array}: the frame store read back differs from the frames written to it "
+                f"(SHA-256 {written[:16]}..., written {digest.hexdigest()[:16]}...): check the "
+                "disk or file system, or set data.frame_store=false")
         atomic_write(record, json.dumps({
             "shape": list(shape), "bytes": array.stat().st_size, "fingerprint": fingerprint(seq),
-            "sha256": digest.hexdigest(),
+            "sha256": written,
         }, indent=2) + "\n")
     except PermissionError as exc:
         raise PermissionError(f"{seq.path}: cannot write the frame store ({exc.strerror}); make "
@@ -216,5 +241,6 @@ def open_frame_store(seq: PreparedSequence, workers: int = 4) -> FrameStore:
         build(seq, workers)
         problem = store_problem(seq)
         if problem is not None:
-            raise RuntimeError(f"{seq.path}: frame store still {problem} after rebuilding")
+            raise FrameStoreError(f"{_paths(seq)[0]}: frame store still {problem} after "
+                                  "rebuilding it; check the disk, or set data.frame_store=false")
     return FrameStore(_paths(seq)[0])
