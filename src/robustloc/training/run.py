@@ -289,6 +289,20 @@ def _saved_last(built: Built | None) -> str | None:
     return next((str(p) for p in paths if Path(p).is_file()), None)
 
 
+def _as_raised_in_worker(exc: BaseException) -> BaseException:
+    """The error a DataLoader worker raised, as it raised it: torch raises it again in the main
+    process with the worker's whole traceback in its message (``Caught <type> in DataLoader
+    worker process <k>. Original Traceback ...``), whose last line is the worker's own."""
+    message = str(exc)
+    if "\nOriginal Traceback" not in message:
+        return exc
+    own = message.strip().splitlines()[-1].split(": ", 1)[-1]
+    try:
+        return type(exc)(own)
+    except Exception:  # a type that takes other arguments keeps torch's message
+        return exc
+
+
 def _describe(exc: BaseException, trainer: pl.Trainer | None) -> str:
     if isinstance(exc, SystemExit | KeyboardInterrupt) and (
             trainer is None or trainer.state.status == TrainerStatus.INTERRUPTED):
@@ -478,11 +492,14 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], mode: 
                   flush=True)
             # A preempted job must not look like a finished one to a scheduler: 128 + signal.
             raise SystemExit(128 + preempted) from None
+        raised, exc = exc, _as_raised_in_worker(exc)
         results["error"] = _describe(exc, built.trainer if built else None)
         results["traceback"] = traceback.format_exc()
         results["last_ckpt"] = _saved_last(built)
         if raise_errors or not isinstance(exc, Exception):
-            raise
+            if exc is raised:
+                raise
+            raise exc from raised
         print(f"robustloc: job failed ({results['error']}); recorded in {run_dir}/results.json",
               flush=True)
     finally:
@@ -531,10 +548,7 @@ def hydra_run(cfg: DictConfig, mode: str) -> float:
         if os.environ.get("HYDRA_FULL_ERROR") == "1":
             raise
         command = "robustloc-train" if mode == "train" else "robustloc-eval"
-        message = str(exc)
-        if "Original Traceback" in message:  # re-raised from a DataLoader worker: its own line
-            message = message.strip().splitlines()[-1].split(": ", 1)[-1]
-        message = " ".join(message.split())
+        message = " ".join(str(exc).split())
         if isinstance(exc, SceneNotFoundError):
             message += f"; {prepare_hint(exc.scene, exc.root)}"
         print(f"{command}: error: {message} (HYDRA_FULL_ERROR=1 shows the traceback)",
