@@ -17,19 +17,34 @@ import os
 import resource
 import shutil
 import signal
+import struct
+import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from filelock import FileLock
+from lightning.pytorch.callbacks import Callback
 from PIL import Image
 
-from robustloc.data.framestore import FrameStoreChangedError, open_frame_store, store_problem
+from robustloc.data.framestore import (
+    SAMPLED_FRAMES,
+    FrameStoreChangedError,
+    FrameStoreError,
+    open_frame_store,
+    store_problem,
+)
 from robustloc.data.images import read_png
 from robustloc.data.layout import read_sequence
-from robustloc.training.callbacks import CheckpointWriteError
+from robustloc.training.callbacks import (
+    CheckpointWriteError,
+    LastCheckpointOnException,
+    Preempted,
+)
+from robustloc.training.loggers import ContinuingCSVLogger
 from robustloc.training.run import RUN_LOCK, RunDirLockedError, run
 from tests.training.test_run import _cfg, _results
 
@@ -67,6 +82,10 @@ def in_child(target: Callable[[], object]) -> tuple[int, object]:
     child = ctx.Process(target=body)
     child.start()
     child.join(300)
+    if child.exitcode is None:  # a hang: stopped, reported as exit code None
+        child.kill()
+        child.join()
+        return None, "still running after 300 s"
     return child.exitcode, (None if queue.empty() else queue.get())
 
 
@@ -153,6 +172,57 @@ def test_finished_and_preempted_runs_resume_and_last_ckpt_never_names_a_deleted_
     assert last.read_bytes() == saved
 
 
+class _SignalAt(Callback):
+    """Send this process ``signum`` once, during training step ``at`` (after its backward)."""
+
+    def __init__(self, at: int, signum: int) -> None:
+        self.at, self.signum, self.sent = at, signum, False
+
+    def on_before_optimizer_step(self, trainer, pl_module, optimizer):
+        if trainer.global_step == self.at and not self.sent:
+            self.sent = True
+            os.kill(os.getpid(), self.signum)
+
+
+@pytest.mark.parametrize("batches", [None, 4], ids=["mid-epoch", "last-batch-of-an-epoch"])
+def test_sigusr1_then_resume_keeps_every_metrics_row_and_the_weights(tiny_root, tmp_path,
+                                                                     batches):
+    from robustloc.data.datamodule import PoseDataModule
+    from tests.training.test_module import _module, _trainer
+
+    def fit(folder: Path, ckpt_path: str | None = None, callbacks=()) -> dict:
+        data = PoseDataModule(str(tiny_root), "synth_loop", ["train_a", "train_b"],
+                              ["test_a", "test_b"], n_frames=3, skip=1, image_size=32,
+                              batch_size=4, num_workers=0, augmentation="more")
+        logger = ContinuingCSVLogger(str(folder), name="csv", version="",
+                                     flush_logs_every_n_steps=1)
+        trainer = _trainer(folder, max_steps=6, limit_val_batches=0, deterministic=True,
+                           log_every_n_steps=1, logger=logger, limit_train_batches=batches,
+                           callbacks=list(callbacks))
+        module = _module()
+        trainer.fit(module, datamodule=data, ckpt_path=ckpt_path)
+        return module.state_dict()
+
+    def losses(folder: Path) -> pd.Series:
+        logged = pd.read_csv(folder / "csv" / "metrics.csv").dropna(subset=["train/loss"])
+        return logged.set_index("step")["train/loss"]
+
+    whole = fit(tmp_path / "a")
+    ckpts = tmp_path / "b" / "checkpoints"
+    with pytest.raises(Preempted):  # SIGUSR1 during step 3 (with 4 batches, an epoch's last)
+        fit(tmp_path / "b", callbacks=[_SignalAt(3, signal.SIGUSR1),
+                                       LastCheckpointOnException(ckpts)])
+    # The signalled step finished: its row is logged and the state saved is after it.
+    assert losses(tmp_path / "b").index.tolist() == [0, 1, 2, 3]
+    assert torch.load(ckpts / "last.ckpt", map_location="cpu",
+                      weights_only=True)["global_step"] == 4
+    resumed = fit(tmp_path / "b", str(ckpts / "last.ckpt"))
+    for key, value in whole.items():
+        assert torch.equal(value, resumed[key]), key
+    assert losses(tmp_path / "b").index.tolist() == list(range(6))
+    assert losses(tmp_path / "b").tolist() == losses(tmp_path / "a").tolist()
+
+
 # ------------------------------------------------------------------ run folder
 
 
@@ -165,8 +235,12 @@ def test_a_second_job_in_a_locked_run_folder_is_refused(tiny_root, tmp_path):
     assert not (tmp_path / "checkpoints").exists()
 
 
-def test_sigterm_during_data_setup_records_preempted_and_removes_the_temporary_store(
-        tiny_root, tmp_path, monkeypatch):
+@pytest.mark.parametrize(("stop", "exit_status", "status", "error"), [
+    (signal.SIGTERM, 128 + signal.SIGTERM, "preempted", "preempted by SIGTERM at step 0"),
+    (signal.SIGINT, 1, "failed", "interrupted (KeyboardInterrupt / Ctrl-C)"),
+], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_during_data_setup_records_the_status_and_removes_the_temporary_store(
+        tiny_root, tmp_path, monkeypatch, stop, exit_status, status, error):
     data = _data(tiny_root, tmp_path)
     import robustloc.data.framestore as framestore
 
@@ -175,15 +249,15 @@ def test_sigterm_during_data_setup_records_preempted_and_removes_the_temporary_s
     def read_then_terminate(path):
         calls.append(path)
         if len(calls) == 3:  # part way through the first frame store's build
-            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), stop)
         return read_png(path)
 
     monkeypatch.setattr(framestore, "read_png", read_then_terminate)
-    status, outcome = in_child(lambda: run(_cfg(data, tmp_path / "run", *SHORT)))
-    assert status == 128 + signal.SIGTERM, outcome
+    code, outcome = in_child(lambda: run(_cfg(data, tmp_path / "run", *SHORT)))
+    assert code == exit_status, outcome
     res = _results(tmp_path / "run")
-    assert res["status"] == "preempted" and res["error"].startswith("preempted by SIGTERM")
-    assert _temporaries(data) == []
+    assert (res["status"], res["error"]) == (status, error)
+    assert _temporaries(data) == [] and not list(data.rglob("frames_*"))
 
 
 # ------------------------------------------------------------------ frame store
@@ -229,6 +303,93 @@ def test_a_store_truncated_under_a_running_job_stops_it_with_one_line(tiny_root,
     assert message.startswith(f"{store.path}: the frame store was truncated while in use")
     assert "\n" not in message
     assert before.shape == (2, 3, 32, 32)
+
+
+def test_a_store_truncated_under_a_loader_worker_stops_the_run_with_one_line(
+        tiny_root, tmp_path, monkeypatch):
+    from robustloc.training.module import RobustLocModule
+
+    data = _data(tiny_root, tmp_path)
+    stores = [data / "synth_loop" / name / "frames_32x32.npy" for name in ("train_a", "train_b")]
+    training_step = RobustLocModule.training_step
+
+    def truncate_at_step_1(module, batch, batch_idx):
+        if module.global_step == 1:
+            for store in stores:
+                os.truncate(store, store.stat().st_size // 2)
+        return training_step(module, batch, batch_idx)
+
+    monkeypatch.setattr(RobustLocModule, "training_step", truncate_at_step_1)
+    run_dir = tmp_path / "run"
+    status, message = in_child(lambda: run(_cfg(
+        data, run_dir, "trainer.max_epochs=3", "trainer.limit_val_batches=0", "test=false",
+        "logger=none", "data.num_workers=1")))
+    assert status == 1, message  # not a hang (None) nor a worker killed by a signal
+    assert "\n" not in message, message
+    named = Path(message.split(": ")[1])
+    assert message.startswith("FrameStoreChangedError: ") and named in stores, message
+    with open(named, "rb") as f:
+        np.lib.format.read_magic(f)
+        np.lib.format.read_array_header_1_0(f)
+        full = f.tell() + len(read_sequence(named.parent)) * 3 * 32 * 32
+    assert named.stat().st_size == full // 2
+    assert message.endswith(f": the frame store was truncated while in use ({full // 2} bytes, "
+                            f"{full} expected); the next run rebuilds it"), message
+    res = _results(run_dir)
+    assert res["status"] == "failed" and res["error"] == message
+
+
+class _FlipAByteOfFrame:
+    """A file opened for writing whose ``index``-th write of ``frame_bytes`` bytes (frame
+    ``index`` of a store) reaches the file with its first byte inverted: a disk that does not
+    keep what was written."""
+
+    def __init__(self, file, frame_bytes: int, index: int) -> None:
+        self._file, self._frame_bytes, self._index, self._frames = file, frame_bytes, index, 0
+
+    def write(self, data: bytes) -> int:
+        if len(data) == self._frame_bytes:
+            if self._frames == self._index:
+                data = bytes([data[0] ^ 0xFF]) + data[1:]
+            self._frames += 1
+        return self._file.write(data)
+
+    def __getattr__(self, name: str):
+        return getattr(self._file, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._file.close()
+
+
+def test_a_store_whose_file_does_not_keep_the_frames_written_is_refused(tiny_root, tmp_path,
+                                                                        monkeypatch):
+    import builtins
+
+    import robustloc.data.framestore as framestore
+
+    data = _data(tiny_root, tmp_path)
+    seq = read_sequence(data / "synth_loop" / "test_a")
+    # Frame 1 is not among the frames that the check at each open decodes again.
+    assert 1 not in np.linspace(0, len(seq) - 1, SAMPLED_FRAMES).round()
+
+    def flipping_open(path, mode="r", *args, **kwargs):
+        file = builtins.open(path, mode, *args, **kwargs)
+        return _FlipAByteOfFrame(file, 3 * 32 * 32, 1) if "w" in mode else file
+
+    monkeypatch.setattr(framestore, "open", flipping_open, raising=False)
+    with pytest.raises(ValueError) as err:
+        open_frame_store(seq)
+    message = str(err.value)
+    assert isinstance(err.value, FrameStoreError) and "\n" not in message
+    assert message.startswith(f"{seq.path / 'frames_32x32.npy'}: the frame store read back "
+                              "differs from the frames written to it (SHA-256 ")
+    assert not list(seq.path.glob("frames_*")) and _temporaries(data) == []
+    monkeypatch.undo()
+    store = open_frame_store(seq)
+    assert np.array_equal(store[np.array([1])][0], read_png(seq.image_paths[1]).transpose(2, 0, 1))
 
 
 def test_a_full_disk_while_building_a_store_names_it_and_leaves_no_temporary(tiny_root,
@@ -347,6 +508,19 @@ def test_16_bit_images_are_scaled_to_8_bits(tmp_path):
     rgb = read_png(tmp_path / "grey16.png")
     assert rgb.dtype == np.uint8 and rgb[0, :, 0].tolist() == [0, 128, 255]
     assert (rgb == rgb[..., :1]).all()
+    # PIL writes no 16-bit colour PNG: one written by hand (signature, IHDR of bit depth 16,
+    # colour type 2, one unfiltered row, IEND).
+    wide = np.array([[[0, 257 * 128, 65535], [65535, 0, 257]]], dtype=np.uint16)
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data)))
+
+    (tmp_path / "rgb16.png").write_bytes(
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 2, 1, 16, 2, 0, 0, 0))
+        + chunk(b"IDAT", zlib.compress(b"\0" + wide[0].astype(">u2").tobytes()))
+        + chunk(b"IEND", b""))
+    assert read_png(tmp_path / "rgb16.png").tolist() == [[[0, 128, 255], [255, 0, 1]]]
     Image.fromarray(np.full((2, 2), 0.5, dtype=np.float32)).save(tmp_path / "float.tiff")
     with pytest.raises(ValueError, match=r"float.tiff: an image of 32-bit float pixels"):
         read_png(tmp_path / "float.tiff")
