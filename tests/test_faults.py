@@ -253,7 +253,13 @@ def test_a_signal_during_data_setup_records_the_status_and_removes_the_temporary
         return read_png(path)
 
     monkeypatch.setattr(framestore, "read_png", read_then_terminate)
-    code, outcome = in_child(lambda: run(_cfg(data, tmp_path / "run", *SHORT)))
+
+    def job() -> float:
+        # As in a terminal: a shell starts a background job with SIGINT ignored.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        return run(_cfg(data, tmp_path / "run", *SHORT))
+
+    code, outcome = in_child(job)
     assert code == exit_status, outcome
     res = _results(tmp_path / "run")
     assert (res["status"], res["error"]) == (status, error)
