@@ -81,11 +81,11 @@ def in_child(target: Callable[[], object]) -> tuple[int, object]:
 
     child = ctx.Process(target=body)
     child.start()
-    child.join(300)
+    child.join(900)  # a hang guard with room for a loaded machine (the slowest took 250 s)
     if child.exitcode is None:  # a hang: stopped, reported as exit code None
         child.kill()
         child.join()
-        return None, "still running after 300 s"
+        return None, "still running after 900 s"
     return child.exitcode, (None if queue.empty() else queue.get())
 
 
