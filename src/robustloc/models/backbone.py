@@ -25,6 +25,9 @@ BACKBONES = ("resnet18", "resnet34", "resnet50")
 WEIGHTS_HELP = "'none', 'imagenet', 'synthetic' or the path of a torchvision ResNet state dict"
 #: Where ``weights="synthetic"`` looks when $ROBUSTLOC_PRETRAINED_DIR is not set.
 DEFAULT_PRETRAINED_DIR = "data/pretrained"
+#: The shortest image side (px) a ResNet trunk is meaningful at: one stage-3 cell (stride 16).
+#: Below it the trunk's maps are mostly padding, so every network refuses smaller images.
+MIN_IMAGE_SIZE = 16
 
 
 def imagenet_weights_file(name: str) -> tuple[Path, str]:

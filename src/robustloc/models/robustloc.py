@@ -55,7 +55,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from robustloc.geometry import get_rotation_representation
-from robustloc.models.backbone import ResNetBackbone
+from robustloc.models.backbone import MIN_IMAGE_SIZE, ResNetBackbone
 from robustloc.models.decoder import LEVELS, MultiLevelDecoder
 from robustloc.models.diffusion import FLAVORS, FeatureMapDiffusion, ODEOptions, VectorDiffusion
 from robustloc.models.graphs import GRAPHS
@@ -153,7 +153,7 @@ class RobustLoc(nn.Module):
         diffused map of at least 2 x 2 (48 px at stage 4, stride 32; 24 px at stage 3, stride
         16). Below 16 px the trunk's maps are mostly padding."""
         restricted = [int(k) for k, m in self.map_diffusion.items() if m.block.graph != "complete"]
-        return max([16] + [{3: 24, 4: 48}[k] for k in restricted])
+        return max([MIN_IMAGE_SIZE] + [{3: 24, 4: 48}[k] for k in restricted])
 
     def trunk(self, frames: torch.Tensor) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """Every per-frame stage, up to the first feature-map diffusion.

@@ -36,6 +36,7 @@ from robustloc.inference import SharedTrunk, decode_poses
 from robustloc.inference.checkpoint import CONFIG_KEY, DATA_KEYS
 from robustloc.losses import RobustLocLoss
 from robustloc.metrics import AUC_BOUNDS, OUTDOOR_THRESHOLDS, PoseErrors, with_every_family
+from robustloc.models.backbone import MIN_IMAGE_SIZE
 from robustloc.models.trunk_head import has_split
 from robustloc.trajectory import plot_trajectories, rows_by_sequence, write_trajectories
 
@@ -157,9 +158,11 @@ class RobustLocModule(pl.LightningModule):
         size = getattr(datamodule, "crop_size", None) or getattr(datamodule, "image_size", None)
         minimum = getattr(self.model, "min_image_size", None)
         if isinstance(size, int) and isinstance(minimum, int) and size < minimum:
+            why = ("the grid and self-cross graphs need a diffused feature map of 2 x 2 or more"
+                   if minimum > MIN_IMAGE_SIZE else "below it the trunk's maps are mostly padding")
             raise ValueError(
-                f"data.image_size: {size} px is too small for this network (at least {minimum} "
-                "px: the grid and self-cross graphs need a diffused feature map of 2 x 2 or more)"
+                f"data.image_size: {size} px is too small for {type(self.model).__name__} "
+                f"(at least {minimum} px: {why})"
             )
         stats = getattr(datamodule, "stats", None)
         if stats is not None:

@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from robustloc.geometry import get_rotation_representation
-from robustloc.models.backbone import ResNetBackbone
+from robustloc.models.backbone import MIN_IMAGE_SIZE, ResNetBackbone
 
 
 def check_window(images: torch.Tensor, name: str) -> tuple[int, int]:
@@ -37,6 +37,8 @@ class FramewiseNetwork(nn.Module):
     """
 
     output_level = "L"
+    #: The shortest image side (px) these networks take (the trunk's).
+    min_image_size = MIN_IMAGE_SIZE
 
     def __init__(self, backbone: str, weights: str, rotation: str) -> None:
         super().__init__()

@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from robustloc.geometry import get_rotation_representation
-from robustloc.models.backbone import ResNetBackbone
+from robustloc.models.backbone import MIN_IMAGE_SIZE, ResNetBackbone
 from robustloc.models.baselines.common import check_frames, check_window
 
 
@@ -60,6 +60,8 @@ class GNNMapNet(nn.Module):
     """
 
     output_level = "L"
+    #: The shortest image side (px) it takes (the trunk's).
+    min_image_size = MIN_IMAGE_SIZE
 
     def __init__(
         self,
