@@ -15,8 +15,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ListAction", "add_checkpoint_arguments", "add_deprecated", "checkpoint_device",
-           "model_name", "named_checkpoints", "positive_int"]
+__all__ = ["ListAction", "add_checkpoint_arguments", "add_deprecated", "model_name",
+           "named_checkpoints", "positive_int"]
 
 
 class _Deprecated(argparse.Action):
@@ -77,7 +77,8 @@ def add_checkpoint_arguments(parser: argparse.ArgumentParser, *, several: bool =
     """The arguments of a command that reads robustloc checkpoints: ``--checkpoint`` and its
     ``--config`` (repeated, each with a ``--name``, when ``several``); with ``test_data`` the
     prepared test data in place of the checkpoint's (``--root``, ``--scene``, ``--sequences``);
-    and ``--device`` (``None`` when not given: :func:`checkpoint_device` picks one)."""
+    and ``--device`` (``None`` when not given: the command picks cuda where available, else
+    cpu)."""
     if several:
         parser.add_argument("--checkpoint", action="append", required=True,
                             help="a .ckpt written by robustloc (repeat for several models)")
@@ -97,15 +98,6 @@ def add_checkpoint_arguments(parser: argparse.ArgumentParser, *, several: bool =
                             help="test sequences, space- or comma-separated (default: the "
                             "checkpoint's)")
     parser.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
-
-
-def checkpoint_device(device: str | None) -> str:
-    """``device`` as given, else ``"cuda"`` when available, else ``"cpu"``."""
-    if device is not None:
-        return device
-    import torch  # only once parsed, so that --help and a bad option answer without torch
-
-    return "cuda" if torch.cuda.is_available() else "cpu"
 
 
 def model_name(checkpoint: Path) -> str:

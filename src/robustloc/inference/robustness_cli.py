@@ -25,22 +25,7 @@ import sys
 from pathlib import Path
 
 from robustloc.atomic import atomic_write
-from robustloc.data.corruptions import DEFAULT_KINDS, parse_kinds
-from robustloc.inference.checkpoint import build_test_dataset, load_checkpoint
-from robustloc.inference.robustness import (
-    corruption_errors,
-    evaluate_grid,
-    markdown_table,
-    plot_curves,
-)
-from robustloc.inference.sequence import NonFiniteOutputError
-from robustloc.options import (
-    ListAction,
-    add_checkpoint_arguments,
-    checkpoint_device,
-    model_name,
-    named_checkpoints,
-)
+from robustloc.options import ListAction, add_checkpoint_arguments, model_name, named_checkpoints
 
 __all__ = ["main"]
 
@@ -58,9 +43,10 @@ def _parser() -> argparse.ArgumentParser:
                                        "if it is not one of --checkpoint)")
     p.add_argument("--reference-config", help="a network config of the reference instead of "
                    "the one it records")
-    p.add_argument("--corruptions", action=ListAction, default=list(DEFAULT_KINDS),
-                   help="kinds, space- or comma-separated, 'default', 'all', or 'none' (clean "
-                        f"only); default: {' '.join(DEFAULT_KINDS)}")
+    p.add_argument("--corruptions", action=ListAction, default=["default"],
+                   help="kinds, space- or comma-separated, 'default' (the twelve in bold in "
+                        "docs/robustness.md), 'all', or 'none' (clean only); "
+                        "default: default")
     p.add_argument("--severities", action=ListAction, type=int, default=[1, 2, 3, 4, 5],
                    help="severities 1..5, space- or comma-separated (0, the clean set, is "
                         "always measured)")
@@ -119,6 +105,20 @@ def _mce_table(summary: dict[str, dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``robustloc-robustness``; returns the exit status."""
     args = _parser().parse_args(argv)
+    # Imported after parsing: --help and argument errors answer without loading torch.
+    import torch
+
+    from robustloc.data.corruptions import parse_kinds
+    from robustloc.inference.checkpoint import build_test_dataset, load_checkpoint
+    from robustloc.inference.robustness import (
+        corruption_errors,
+        evaluate_grid,
+        markdown_table,
+        plot_curves,
+    )
+    from robustloc.inference.sequence import NonFiniteOutputError
+
+    device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
     try:
         kinds = parse_kinds(",".join(args.corruptions))
         bad = [s for s in args.severities if s not in range(0, 6)]
@@ -127,7 +127,6 @@ def main(argv: list[str] | None = None) -> int:
         models = _models(args)
         sequences = args.sequences or None
         loaded = []
-        device = checkpoint_device(args.device)
         for name, ckpt, cfg in models:
             model = load_checkpoint(ckpt, cfg, device)
             dataset, described = build_test_dataset(model, args.root, args.scene, sequences)

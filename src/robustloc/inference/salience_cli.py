@@ -21,22 +21,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from robustloc.atomic import atomic_write
-from robustloc.data.images import save_png
-from robustloc.data.synthetic.labels import CLASSES, render_labels
-from robustloc.inference.checkpoint import build_test_dataset, load_checkpoint
-from robustloc.inference.salience import (
-    METHOD,
-    class_shares,
-    input_gradient_salience,
-    labels_to_input,
-    overlay,
-    unnormalise,
-)
-from robustloc.options import add_checkpoint_arguments, checkpoint_device, named_checkpoints
+from robustloc.options import add_checkpoint_arguments, named_checkpoints
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["main", "share_table"]
 
@@ -82,6 +73,8 @@ def _is_synthetic(seq) -> bool:
 def _render_missing(dataset, items: np.ndarray, cache: dict, trajectory_dir: str | None) -> None:
     """Render the labels of the centre frames of ``items`` not in ``cache`` (one scene plan and
     renderer per sequence)."""
+    from robustloc.data.synthetic.labels import render_labels
+
     wanted: dict[int, list[int]] = {}
     for i in items.tolist():
         seq_id, frames = dataset.window(i)
@@ -98,8 +91,23 @@ def _render_missing(dataset, items: np.ndarray, cache: dict, trajectory_dir: str
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``robustloc-salience``; returns the exit status."""
     args = _parser().parse_args(argv)
-    import torch  # not at the top: parsing the command line needs no torch
+    # Imported after parsing: --help and argument errors answer without loading torch.
+    import numpy as np
+    import torch
 
+    from robustloc.data.images import save_png
+    from robustloc.data.synthetic.labels import CLASSES
+    from robustloc.inference.checkpoint import build_test_dataset, load_checkpoint
+    from robustloc.inference.salience import (
+        METHOD,
+        class_shares,
+        input_gradient_salience,
+        labels_to_input,
+        overlay,
+        unnormalise,
+    )
+
+    device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
     out = Path(args.out)
     try:
         if args.frames < 1 or args.batch < 1:
@@ -107,7 +115,6 @@ def main(argv: list[str] | None = None) -> int:
         models = named_checkpoints(args)
         names = [name for name, _, _ in models]
         sequences = args.sequences or None
-        device = checkpoint_device(args.device)
         raw_labels: dict[tuple[str, int], np.ndarray] = {}
         shares, frames_used = {}, []
         for name, ckpt, cfg in models:
