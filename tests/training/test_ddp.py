@@ -45,7 +45,8 @@ def test_two_cpu_processes_validate_and_test_like_one(tiny_root, tmp_path):
     single_dir = tmp_path / "single"
     run(_cfg(tiny_root, single_dir, f"ckpt_path={ddp['best_ckpt']}"), mode="eval")
     single = json.loads((single_dir / "results.json").read_text())
-    assert set(ddp["val"]) == set(ddp["test"]) >= {"t_mean", "t_median", "r_mean", "r_median"}
+    # The test reports more than validation (the recall of every threshold family and its AUC).
+    assert set(ddp["test"]) >= set(ddp["val"]) >= {"t_mean", "t_median", "r_mean", "r_median"}
     for split in ("val", "test"):
         assert ddp[split] == pytest.approx(single[split], rel=1e-12, abs=1e-12), split
     assert set(ddp["test_per_sequence"]) == set(single["test_per_sequence"]) == {"test_a",
