@@ -23,7 +23,6 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 import torch
 from filelock import FileLock
@@ -41,7 +40,6 @@ from robustloc.data.images import read_png
 from robustloc.data.layout import read_sequence
 from robustloc.training.callbacks import LastCheckpointOnException, Preempted
 from robustloc.training.checkpoint_io import CheckpointWriteError
-from robustloc.training.loggers import ContinuingCSVLogger
 from robustloc.training.run import RUN_LOCK, RunDirLockedError, run
 from tests.training.test_run import _cfg, _results
 
@@ -184,25 +182,12 @@ class _SignalAt(Callback):
 @pytest.mark.parametrize("batches", [None, 4], ids=["mid-epoch", "last-batch-of-an-epoch"])
 def test_sigusr1_then_resume_keeps_every_metrics_row_and_the_weights(tiny_root, tmp_path,
                                                                      batches):
-    from robustloc.data.datamodule import PoseDataModule
-    from tests.training.test_module import _module, _trainer
+    from tests.training.test_module import logged_losses, resumable_fit
 
     def fit(folder: Path, ckpt_path: str | None = None, callbacks=()) -> dict:
-        data = PoseDataModule(str(tiny_root), "synth_loop", ["train_a", "train_b"],
-                              ["test_a", "test_b"], n_frames=3, skip=1, image_size=32,
-                              batch_size=4, num_workers=0, augmentation="more")
-        logger = ContinuingCSVLogger(str(folder), name="csv", version="",
-                                     flush_logs_every_n_steps=1)
-        trainer = _trainer(folder, max_steps=6, limit_val_batches=0, deterministic=True,
-                           log_every_n_steps=1, logger=logger, limit_train_batches=batches,
-                           callbacks=list(callbacks))
-        module = _module()
-        trainer.fit(module, datamodule=data, ckpt_path=ckpt_path)
-        return module.state_dict()
+        return resumable_fit(tiny_root, folder, ckpt_path, callbacks, limit_train_batches=batches)
 
-    def losses(folder: Path) -> pd.Series:
-        logged = pd.read_csv(folder / "csv" / "metrics.csv").dropna(subset=["train/loss"])
-        return logged.set_index("step")["train/loss"]
+    losses = logged_losses
 
     whole = fit(tmp_path / "a")
     ckpts = tmp_path / "b" / "checkpoints"

@@ -285,22 +285,34 @@ def test_shared_trunk_evaluation_scores_like_the_plain_forward(tiny_root, tmp_pa
     assert modules[0].shared.trunk_frames == 48
 
 
+def resumable_fit(root: Path, folder: Path, ckpt_path: str | None = None, callbacks=(),
+                  limit_train_batches: int | None = None) -> dict:
+    """Six deterministic steps of a tiny RobustLoc on ``root``'s synth_loop, logging every
+    step's loss to ``<folder>/csv/metrics.csv`` (continued on resume); returns the weights."""
+    data = PoseDataModule(str(root), "synth_loop", ["train_a", "train_b"],
+                          ["test_a", "test_b"], n_frames=3, skip=1, image_size=32,
+                          batch_size=4, num_workers=0, augmentation="more")
+    logger = ContinuingCSVLogger(str(folder), name="csv", version="",
+                                 flush_logs_every_n_steps=1)
+    trainer = _trainer(folder, max_steps=6, limit_val_batches=0, deterministic=True,
+                       log_every_n_steps=1, logger=logger, callbacks=list(callbacks),
+                       limit_train_batches=limit_train_batches)
+    module = _module()
+    trainer.fit(module, datamodule=data, ckpt_path=ckpt_path)
+    return module.state_dict()
+
+
+def logged_losses(folder: Path) -> pd.Series:
+    """``train/loss`` by step from what :func:`resumable_fit` logged in ``folder``."""
+    logged = pd.read_csv(folder / "csv" / "metrics.csv").dropna(subset=["train/loss"])
+    return logged.set_index("step")["train/loss"]
+
+
 def test_resume_after_ctrl_c_mid_step_gives_the_uninterrupted_weights(tiny_root, tmp_path):
     def fit(folder, ckpt_path=None, callbacks=()):
-        data = PoseDataModule(str(tiny_root), "synth_loop", ["train_a", "train_b"],
-                              ["test_a", "test_b"], n_frames=3, skip=1, image_size=32,
-                              batch_size=4, num_workers=0, augmentation="more")
-        logger = ContinuingCSVLogger(str(folder), name="csv", version="",
-                                     flush_logs_every_n_steps=1)
-        trainer = _trainer(folder, max_steps=6, limit_val_batches=0, deterministic=True,
-                           log_every_n_steps=1, logger=logger, callbacks=list(callbacks))
-        module = _module()
-        trainer.fit(module, datamodule=data, ckpt_path=ckpt_path)
-        return module.state_dict()
+        return resumable_fit(tiny_root, folder, ckpt_path, callbacks)
 
-    def losses(folder):
-        logged = pd.read_csv(folder / "csv" / "metrics.csv").dropna(subset=["train/loss"])
-        return logged.set_index("step")["train/loss"]
+    losses = logged_losses
 
     whole = fit(tmp_path / "a")
     ckpts = tmp_path / "b" / "checkpoints"

@@ -16,7 +16,7 @@ from different trunk weights is always refused.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -360,7 +360,6 @@ def _comparisons(table: PaperTable, results: SweepResults, flat: Sequence[str]
                  ) -> tuple[list[tuple[str, list[str]]], list[tuple[str, str, str, Paired]]]:
     """The texts of every comparison per column, and every test behind them, corrected
     together: Holm within the declared primary family, Benjamini-Hochberg over all."""
-    scale = results.scale
     columns = _value_columns(table, flat)
     primary = {(row, ref, column) for row, ref, cols in table.primary for column in cols}
     texts: list[tuple[str, list[str | list[int]]]] = []
@@ -369,14 +368,9 @@ def _comparisons(table: PaperTable, results: SweepResults, flat: Sequence[str]
     for row, reference in comparison_pairs(table):
         label = f"{row.label} − {reference.label}"
         cells: list[str | list[int]] = []
-        for k, (cell, ref) in enumerate(zip(row.ours or (), reference.ours or (), strict=True)):
-            if not (isinstance(cell, RunCell) and isinstance(ref, RunCell) and cell.at(scale)
-                    and ref.at(scale)):
-                cells.append("")
-                continue
-            a, b = results.seed_numbers(cell), results.seed_numbers(ref)
-            if isinstance(a, Missing) or isinstance(b, Missing):
-                cells.append(MISSING)
+        for k, cell, _, a, b in _seed_pairs(row, reference, results):
+            if isinstance(cell, str):
+                cells.append(cell)
                 continue
             diffs = paired(a, b, row.paper[k], reference.paper[k])
             if not diffs:
@@ -397,6 +391,23 @@ def _comparisons(table: PaperTable, results: SweepResults, flat: Sequence[str]
     return out, tests
 
 
+def _seed_pairs(row: Row, reference: Row, results: SweepResults) -> Iterator[tuple]:
+    """Per column of the comparison ``row - reference``: ``(k, cell, ref, a, b)`` with both
+    cells and their ``{seed: numbers}``, or ``(k, text, None, None, None)`` where there is
+    nothing to compare (``""``: a row has no cell there; ``n/a``: a cell has no run)."""
+    scale = results.scale
+    for k, (cell, ref) in enumerate(zip(row.ours or (), reference.ours or (), strict=True)):
+        if not (isinstance(cell, RunCell) and isinstance(ref, RunCell) and cell.at(scale)
+                and ref.at(scale)):
+            yield k, "", None, None, None
+            continue
+        a, b = results.seed_numbers(cell), results.seed_numbers(ref)
+        if isinstance(a, Missing) or isinstance(b, Missing):
+            yield k, MISSING, None, None, None
+            continue
+        yield k, cell, ref, a, b
+
+
 #: The label suffix of a comparison over the seeds where neither run learnt nothing.
 LEARNT_LABEL = "runs that learnt something"
 
@@ -410,17 +421,11 @@ def _without_learnt_nothing(row: Row, reference: Row, results: SweepResults
                             ) -> list[str | list[int]] | None:
     """The comparison's cells over the seeds where neither run learnt nothing (uncorrected
     tests, a sensitivity analysis); None where no run of either row learnt nothing."""
-    scale = results.scale
     cells: list[str | list[int]] = []
     dropped = False
-    for k, (cell, ref) in enumerate(zip(row.ours or (), reference.ours or (), strict=True)):
-        if not (isinstance(cell, RunCell) and isinstance(ref, RunCell) and cell.at(scale)
-                and ref.at(scale)):
-            cells.append("")
-            continue
-        a, b = results.seed_numbers(cell), results.seed_numbers(ref)
-        if isinstance(a, Missing) or isinstance(b, Missing):
-            cells.append(MISSING)
+    for k, cell, ref, a, b in _seed_pairs(row, reference, results):
+        if isinstance(cell, str):
+            cells.append(cell)
             continue
         failed = _learnt_nothing_seeds(cell, results) | _learnt_nothing_seeds(ref, results)
         dropped = dropped or bool(failed & (set(a) & set(b)))
