@@ -170,11 +170,14 @@ class RobustLocCLI(LightningCLI):
         self._warn_if_other_data()
 
     def _print_written(self, what: str, paths: list[Path]) -> None:
+        # Trainer.log_dir broadcasts from rank 0 under DDP: every rank must ask, or rank 0 waits
+        # on processes that have left.
+        log_dir = self.trainer.log_dir
         if not self.trainer.is_global_zero:
             return
         lines = [f"robustloc {what}: wrote"] + [f"  {p}" for p in paths]
-        if self.trainer.log_dir:
-            lines.append(f"  {self.trainer.log_dir} (metrics.csv, config.yaml)")
+        if log_dir:
+            lines.append(f"  {log_dir} (metrics.csv, config.yaml)")
         print("\n".join(lines), flush=True)
 
     def after_fit(self) -> None:
