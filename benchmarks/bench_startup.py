@@ -1,7 +1,7 @@
 """Start-up cost of every console script: ``<script> --help``, wall time and CPU time.
 
     python benchmarks/bench_startup.py [--scripts robustloc robustloc-stream] [--repeats 3] \\
-        [--out startup.json] [--installed]
+        [--out outputs/startup.json] [--installed]
 
 Runs each console script of ``pyproject.toml`` with ``--help`` ``--repeats`` times in a fresh
 process (and ``robustloc fit --help``, which builds the Lightning parser), prints the median
@@ -69,8 +69,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="one run each (a smoke run)")
     parser.add_argument("--installed", action="store_true",
                         help="run the installed console scripts, not this checkout's entry points")
-    parser.add_argument("--out", type=Path, default=Path("startup.json"),
-                        help="JSON file of every sample (default: startup.json)")
+    parser.add_argument("--out", type=Path, default=Path("outputs/startup.json"),
+                        help="JSON file of every sample (default: outputs/startup.json)")
     args = parser.parse_args(argv)
     if args.quick:
         args.repeats = 1
