@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 SCRIPTS = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
 
 
-def _command(name: str) -> list[str]:
+def console_command(name: str) -> list[str]:
     """The installed console script, or its module's ``main`` where it is not installed."""
     script = Path(sys.executable).with_name(name)
     if script.is_file():
@@ -25,12 +25,12 @@ def _command(name: str) -> list[str]:
 
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
 def test_help_exits_0_and_a_bad_option_exits_2(name):
-    done = subprocess.run([*_command(name), "--help"], capture_output=True, text=True,
+    done = subprocess.run([*console_command(name), "--help"], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "usage" in done.stdout.lower() or "powered by hydra" in done.stdout.lower()
-    bad = subprocess.run([*_command(name), "--no-such-option"], capture_output=True, text=True,
-                         timeout=300)
+    bad = subprocess.run([*console_command(name), "--no-such-option"], capture_output=True,
+                         text=True, timeout=300)
     assert bad.returncode != 0
     assert "Traceback" not in bad.stderr
 

@@ -14,16 +14,15 @@ import os
 import re
 import shlex
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
+
+from tests.test_commands import SCRIPTS, console_command
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()
-SCRIPTS = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
 HYDRA_APPS = {"robustloc-train", "robustloc-eval", "robustloc-retrieval"}
 #: Placeholders of the README's table, as a user would fill them in.
 PLACEHOLDERS = {"<download>": "raw", "<prepared>": "prepared", "=...": "=x.ckpt"}
@@ -226,15 +225,6 @@ def test_the_bring_your_own_data_example_works_as_written(tmp_path, monkeypatch,
         assert data.test_sequences == ["drive_3"] and len(data.test_dataset) == 40
 
 
-def _console(name: str) -> list[str]:
-    script = Path(sys.executable).with_name(name)
-    if script.is_file():
-        return [str(script)]
-    module, _, function = SCRIPTS[name].partition(":")
-    return [sys.executable, "-c", f"import sys; from {module} import {function}; "
-            f"sys.exit({function}())"]
-
-
 @pytest.mark.slow
 def test_the_quick_start_runs_from_an_empty_folder(tmp_path):
     """The quick start after ``make``'s lines, in an empty folder, with 40 frames a traversal
@@ -244,7 +234,7 @@ def test_the_quick_start_runs_from_an_empty_folder(tmp_path):
                                                       env.get("PYTHONPATH")]))
     for line in quick_start()[3:]:
         argv = shlex.split(line.replace("--max-frames 200", "--max-frames 40"))
-        argv = [*_console(argv[0]), *argv[1:]]
+        argv = [*console_command(argv[0]), *argv[1:]]
         if line.startswith("robustloc-prepare"):
             argv.append("--no-progress")
         done = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True,

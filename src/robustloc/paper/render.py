@@ -135,7 +135,7 @@ def fill(table: PaperTable, results: SweepResults, allow_mixed_hosts: bool = Fal
     weights."""
     notes: list[str] = []
     scale = results.scale
-    hosts = _check_runs(table, results, allow_mixed_hosts)
+    hosts, trunks = _check_runs(table, results, allow_mixed_hosts)
 
     def render(cell: Cell | None) -> str:
         if cell is None or (isinstance(cell, RunCell) and not cell.at(scale)):
@@ -193,9 +193,9 @@ def fill(table: PaperTable, results: SweepResults, allow_mixed_hosts: bool = Fal
         remarks.append(_mixed_remark(hosts))
     elif len(hosts) == 1 and None not in hosts:
         remarks.append(f"Every run of this table: {describe_host(next(iter(hosts)))}.")
-    trunks = _trunk_remark(table, results)
-    if trunks:
-        remarks.append(trunks)
+    trunk_remark = _trunk_remark(trunks)
+    if trunk_remark:
+        remarks.append(trunk_remark)
     filled = FilledTable(table, scale, header, flat, blocks, notes, remarks)
     if any(seeds_of(c.sweep_at(scale), scale) for c in table.cells_at(scale)
            if isinstance(c, RunCell)):
@@ -215,21 +215,15 @@ TRUNK_WEIGHTS = {
 }
 
 
-def _trunk_remark(table: PaperTable, results: SweepResults) -> str | None:
-    """Where the trunks of the table's runs started (rows named where they differ); None
-    where no run records it."""
-    by_weights: dict[str, list[str]] = {}
-    for row, cells in _row_cells(table, results.scale):
-        for cell in cells:
-            for info in results.seed_runs(cell).values():
-                if info.weights is not None and row.label not in by_weights.get(info.weights, []):
-                    by_weights.setdefault(info.weights, []).append(row.label)
-    if not by_weights:
+def _trunk_remark(trunks: Mapping[str, list[str]]) -> str | None:
+    """Where the trunks of a table's runs started (``{weights: rows}``, rows named where they
+    differ); None where no run records it."""
+    if not trunks:
         return None
-    if len(by_weights) == 1:
-        return f"Every trunk started from {_weights_text(next(iter(by_weights)))}."
+    if len(trunks) == 1:
+        return f"Every trunk started from {_weights_text(next(iter(trunks)))}."
     return "Trunks started from " + "; ".join(
-        f"{_weights_text(w)}: {', '.join(rows)}" for w, rows in sorted(by_weights.items())) + "."
+        f"{_weights_text(w)}: {', '.join(rows)}" for w, rows in sorted(trunks.items())) + "."
 
 
 def _weights_text(weights: str) -> str:
@@ -248,11 +242,13 @@ def _row_cells(table: PaperTable, scale: Scale) -> list[tuple[Row, list[RunCell]
 
 
 def _check_runs(table: PaperTable, results: SweepResults, allow_mixed_hosts: bool
-                ) -> dict[tuple[str, int] | None, list[str]]:
-    """The hosts of the table's runs, each with the rows (and seeds) that ran there; raises
-    :class:`MixedRuns` as :func:`fill` says."""
+                ) -> tuple[dict[tuple[str, int] | None, list[str]], dict[str, list[str]]]:
+    """The hosts of the table's runs, each with the rows (and seeds) that ran there, and the
+    trunk weights they started from, each with its rows; raises :class:`MixedRuns` as
+    :func:`fill` says."""
     scale = results.scale
     hosts: dict[tuple[str, int] | None, list[str]] = {}
+    trunks: dict[str, list[str]] = {}
     for row, cells in _row_cells(table, scale):
         for cell in cells:
             runs = results.seed_runs(cell)
@@ -262,6 +258,9 @@ def _check_runs(table: PaperTable, results: SweepResults, allow_mixed_hosts: boo
             if len(weights) > 1:
                 raise MixedRuns(f"{where}: seeds start from different trunk weights "
                                 f"({', '.join(sorted(map(str, weights)))})")
+            for w in weights - {None}:
+                if row.label not in trunks.setdefault(w, []):
+                    trunks[w].append(row.label)
             keys: dict[tuple[str, int] | None, list[str]] = {}
             for seed, info in runs.items():
                 keys.setdefault(info.host_key(), []).append(seed)
@@ -279,7 +278,7 @@ def _check_runs(table: PaperTable, results: SweepResults, allow_mixed_hosts: boo
             f"{describe_host(k)} ({', '.join(v[:3])}{', ...' if len(v) > 3 else ''})"
             for k, v in hosts.items()) + " (allow_mixed_hosts / --allow-mixed-hosts to write "
             "it anyway)")
-    return hosts
+    return hosts, trunks
 
 
 def _mixed_remark(hosts: Mapping[tuple[str, int] | None, list[str]]) -> str:
