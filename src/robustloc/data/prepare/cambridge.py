@@ -39,11 +39,12 @@ import numpy as np
 import torch
 
 from robustloc.data.images import copy_resized
-from robustloc.data.layout import TIMESTAMP_SECONDS, image_path, is_complete, scene_lock
+from robustloc.data.layout import TIMESTAMP_SECONDS, image_path, scene_lock
 from robustloc.data.prepare.writer import (
     begin_sequence,
     common_image_size,
     finish_sequence,
+    is_finished,
     run_parallel,
     select_raw_folders,
 )
@@ -188,7 +189,7 @@ def prepare_sequence(
     """Prepare the images ``entries`` of one raw sequence into ``seq_dir`` (resumable);
     ``dropped`` lists the lines left out as broken (recorded in ``meta.json``)."""
     scene_dir, seq_dir = Path(scene_dir), Path(seq_dir)
-    if is_complete(seq_dir):
+    if is_finished(seq_dir):
         log.info("%s: already prepared, skipped", seq_dir)
         return seq_dir
     sources = [scene_dir / e.sequence / f"frame{e.frame:05d}.png" for e in entries]

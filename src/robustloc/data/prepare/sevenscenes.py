@@ -25,11 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from robustloc.data.images import copy_resized
-from robustloc.data.layout import TIMESTAMP_SECONDS, image_path, is_complete, scene_lock
+from robustloc.data.layout import TIMESTAMP_SECONDS, image_path, scene_lock
 from robustloc.data.prepare.writer import (
     begin_sequence,
     common_image_size,
     finish_sequence,
+    is_finished,
     run_parallel,
     select_raw_folders,
 )
@@ -129,7 +130,7 @@ def prepare_sequence(
 ) -> Path:
     """Prepare one raw ``seq-XX`` folder into the sequence folder ``seq_dir`` (resumable)."""
     raw_seq, seq_dir = Path(raw_seq), Path(seq_dir)
-    if is_complete(seq_dir):
+    if is_finished(seq_dir):
         log.info("%s: already prepared, skipped", seq_dir)
         return seq_dir
     if not raw_seq.is_dir():
