@@ -17,25 +17,14 @@ the split files name it.
 
 from __future__ import annotations
 
-import logging
 import os
 import re
 from pathlib import Path
 
 import numpy as np
 
-from robustloc.data.images import copy_resized
-from robustloc.data.layout import TIMESTAMP_SECONDS, image_path, scene_lock
-from robustloc.data.prepare.writer import (
-    begin_sequence,
-    common_image_size,
-    finish_sequence,
-    is_finished,
-    run_parallel,
-    select_raw_folders,
-)
-
-log = logging.getLogger("robustloc.prepare")
+from robustloc.data.layout import TIMESTAMP_SECONDS, scene_lock
+from robustloc.data.prepare.writer import RawSequence, select_raw_folders, write_sequence
 
 SCENES = ("chess", "fire", "heads", "office", "pumpkin", "redkitchen", "stairs")
 """The seven official scenes."""
@@ -120,19 +109,9 @@ def list_frames(seq_dir: Path) -> list[int]:
     return frames
 
 
-def prepare_sequence(
-    raw_seq: str | os.PathLike,
-    seq_dir: str | os.PathLike,
-    split: str,
-    image_size: int = 128,
-    workers: int = 1,
-    progress: bool = True,
-) -> Path:
-    """Prepare one raw ``seq-XX`` folder into the sequence folder ``seq_dir`` (resumable)."""
-    raw_seq, seq_dir = Path(raw_seq), Path(seq_dir)
-    if is_finished(seq_dir):
-        log.info("%s: already prepared, skipped", seq_dir)
-        return seq_dir
+def read_raw_sequence(raw_seq: Path, split: str) -> RawSequence:
+    """The frames of one raw ``seq-XX`` folder, each pose's rotation projected onto the nearest
+    rotation (:func:`nearest_rotation`; more than :data:`MAX_ROTATION_DEFECT` off is an error)."""
     if not raw_seq.is_dir():
         archive = raw_seq.with_suffix(".zip")
         hint = f"; unzip {archive} first" if archive.is_file() else f" (expected {_LAYOUT})"
@@ -151,14 +130,8 @@ def prepare_sequence(
                              f"not a rotation (off by {change:.3g})")
         poses.append(pose)
         defect = max(defect, change)
-    begin_sequence(seq_dir, {"source": "7scenes", "image_size": image_size})
-    tasks = [(str(raw_seq / f"frame-{f:06d}.color.png"), str(image_path(seq_dir, f)), image_size)
-             for f in frames]
-    sizes = run_parallel(copy_resized, tasks, workers, desc=seq_dir.name, progress=progress)
     meta = {
-        "source": "7scenes",
         TIMESTAMP_SECONDS: 1 / 30,
-        "image_size": common_image_size(seq_dir, sizes),
         "camera": None,
         "raw": str(raw_seq),
         "split": split,
@@ -166,8 +139,22 @@ def prepare_sequence(
         "pose_frame": "camera-to-world in the scene's reconstruction frame (metres)",
         "rotation_orthonormalised_by": defect,
     }
-    finish_sequence(seq_dir, np.array(frames, dtype=np.int64), np.stack(poses), meta)
-    return seq_dir
+    return RawSequence(np.array(frames, dtype=np.int64), np.stack(poses),
+                       [str(raw_seq / f"frame-{f:06d}.color.png") for f in frames], meta)
+
+
+def prepare_sequence(
+    raw_seq: str | os.PathLike,
+    seq_dir: str | os.PathLike,
+    split: str,
+    image_size: int = 128,
+    workers: int = 1,
+    progress: bool = True,
+) -> Path:
+    """Prepare one raw ``seq-XX`` folder into the sequence folder ``seq_dir`` (resumable)."""
+    return write_sequence(seq_dir, lambda: read_raw_sequence(Path(raw_seq), split),
+                          {"source": "7scenes", "image_size": image_size}, (image_size,),
+                          workers, progress)
 
 
 def scene_splits(scene_dir: Path) -> dict[str, str]:

@@ -6,6 +6,10 @@ in ``.prepare.json`` so that a resumed run cannot mix two image sizes, and ``met
 written last. A finished sequence (``meta.json`` exists) is checked on every run
 (:func:`is_finished`: one image per pose, each of the recorded size) and skipped when whole;
 one that is not whole is resumed like an interrupted one, keeping its good images.
+
+:func:`write_sequence` is the one per-sequence scaffold of every source: skip a finished
+sequence, read the raw one (the source's own :class:`RawSequence` reader), convert its images in
+parallel, write ``poses.txt`` and ``meta.json``.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import logging
 import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +28,7 @@ from PIL import Image
 from tqdm import tqdm
 
 from robustloc.atomic import atomic_write
+from robustloc.data.images import copy_resized
 from robustloc.data.layout import (
     IMAGE_NAME,
     IMAGES_DIR,
@@ -136,6 +142,62 @@ def common_image_size(seq_dir: Path, sizes: Iterable[tuple[int, int]]) -> list[i
     if len(unique) != 1:
         raise ValueError(f"{seq_dir}: images of different sizes {unique[:4]}, expected one size")
     return list(unique[0])
+
+
+def _image_size(seq_dir: Path, sizes: list[tuple[int, int]]) -> dict[str, Any]:
+    return {"image_size": common_image_size(seq_dir, sizes)}
+
+
+@dataclass(frozen=True)
+class RawSequence:
+    """One raw sequence as its source read it, the frames in the order written.
+
+    ``timestamps`` (N,) int64 and ``poses`` (N, 4, 4) float64 (in the source's frame convention)
+    of the frames that have a pose; ``sources`` (N,) what the converter reads for each frame (the
+    raw image's path); ``meta`` what ``meta.json`` records of the source; ``describe(seq_dir,
+    results)`` what it records of the converted images (default: their one ``image_size``, the
+    converter returning each image's (H, W)).
+    """
+
+    timestamps: np.ndarray
+    poses: np.ndarray
+    sources: Sequence[Any]
+    meta: dict[str, Any]
+    describe: Callable[[Path, list[Any]], dict[str, Any]] = _image_size
+
+
+def write_sequence(
+    seq_dir: str | os.PathLike,
+    read: Callable[[], RawSequence],
+    options: dict[str, Any],
+    args: tuple = (),
+    workers: int = 1,
+    progress: bool = True,
+    convert: Callable[[tuple], Any] = copy_resized,
+    initializer: Callable[..., None] | None = None,
+    initargs: tuple = (),
+) -> Path:
+    """Prepare one sequence into ``seq_dir`` (resumable) and return ``seq_dir``.
+
+    A finished, whole sequence (:func:`is_finished`) is skipped before anything raw is read;
+    else ``read()`` the raw sequence, :func:`begin_sequence` with ``options`` (its ``source`` is
+    also ``meta.json``'s), write each frame's image by ``convert((source, dst, *args))`` over
+    ``workers`` processes (:func:`run_parallel`; ``copy_resized`` by default, ``args`` then
+    ``(image_size,)``), and :func:`finish_sequence`.
+    """
+    seq_dir = Path(seq_dir)
+    if is_finished(seq_dir):
+        log.info("%s: already prepared, skipped", seq_dir)
+        return seq_dir
+    raw = read()
+    begin_sequence(seq_dir, options)
+    tasks = [(source, str(image_path(seq_dir, ts)), *args)
+             for ts, source in zip(raw.timestamps.tolist(), raw.sources, strict=True)]
+    results = run_parallel(convert, tasks, workers, desc=seq_dir.name, progress=progress,
+                           initializer=initializer, initargs=initargs)
+    meta = {**raw.meta, "source": options["source"], **raw.describe(seq_dir, results)}
+    finish_sequence(seq_dir, raw.timestamps, raw.poses, meta)
+    return seq_dir
 
 
 # ---------------------------------------------------------------- parallel jobs
