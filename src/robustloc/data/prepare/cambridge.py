@@ -38,16 +38,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from robustloc.data.images import copy_resized
-from robustloc.data.layout import TIMESTAMP_SECONDS, image_path, scene_lock
-from robustloc.data.prepare.writer import (
-    begin_sequence,
-    common_image_size,
-    finish_sequence,
-    is_finished,
-    run_parallel,
-    select_raw_folders,
-)
+from robustloc.data.layout import TIMESTAMP_SECONDS, scene_lock
+from robustloc.data.prepare.writer import RawSequence, select_raw_folders, write_sequence
 from robustloc.geometry import matrix_to_quaternion, quaternion_to_matrix
 
 log = logging.getLogger("robustloc.prepare")
@@ -176,6 +168,28 @@ def scene_sequences(
     return out
 
 
+def read_raw_sequence(scene_dir: Path, split: str, entries: list[Entry],
+                      dropped: list[dict] | None = None) -> RawSequence:
+    """The images ``entries`` of one raw sequence of ``scene_dir``; ``dropped`` lists the lines
+    left out as broken (recorded in ``meta.json``)."""
+    sources = [scene_dir / e.sequence / f"frame{e.frame:05d}.png" for e in entries]
+    for entry, src in zip(entries, sources, strict=True):
+        if not src.is_file():
+            raise FileNotFoundError(f"{entry.where}: image {src} not found")
+    meta = {
+        TIMESTAMP_SECONDS: None,
+        "camera": None,
+        "raw": str(scene_dir / entries[0].sequence),
+        "split": split,
+        "dropped_poses": list(dropped or []),
+        "timestamps": "frame number",
+        "pose_frame": "camera-to-world in the scene's reconstruction frame (metres); from "
+                      "X Y Z = camera centre, W P Q R = world-to-camera rotation",
+    }
+    return RawSequence(np.array([e.frame for e in entries], dtype=np.int64),
+                       np.stack([e.pose for e in entries]), [str(s) for s in sources], meta)
+
+
 def prepare_sequence(
     scene_dir: str | os.PathLike,
     seq_dir: str | os.PathLike,
@@ -188,33 +202,10 @@ def prepare_sequence(
 ) -> Path:
     """Prepare the images ``entries`` of one raw sequence into ``seq_dir`` (resumable);
     ``dropped`` lists the lines left out as broken (recorded in ``meta.json``)."""
-    scene_dir, seq_dir = Path(scene_dir), Path(seq_dir)
-    if is_finished(seq_dir):
-        log.info("%s: already prepared, skipped", seq_dir)
-        return seq_dir
-    sources = [scene_dir / e.sequence / f"frame{e.frame:05d}.png" for e in entries]
-    for entry, src in zip(entries, sources, strict=True):
-        if not src.is_file():
-            raise FileNotFoundError(f"{entry.where}: image {src} not found")
-    begin_sequence(seq_dir, {"source": "cambridge", "image_size": image_size})
-    tasks = [(str(src), str(image_path(seq_dir, e.frame)), image_size)
-             for e, src in zip(entries, sources, strict=True)]
-    sizes = run_parallel(copy_resized, tasks, workers, desc=seq_dir.name, progress=progress)
-    meta = {
-        "source": "cambridge",
-        TIMESTAMP_SECONDS: None,
-        "image_size": common_image_size(seq_dir, sizes),
-        "camera": None,
-        "raw": str(scene_dir / entries[0].sequence),
-        "split": split,
-        "dropped_poses": list(dropped or []),
-        "timestamps": "frame number",
-        "pose_frame": "camera-to-world in the scene's reconstruction frame (metres); from "
-                      "X Y Z = camera centre, W P Q R = world-to-camera rotation",
-    }
-    finish_sequence(seq_dir, np.array([e.frame for e in entries], dtype=np.int64),
-                    np.stack([e.pose for e in entries]), meta)
-    return seq_dir
+    return write_sequence(seq_dir,
+                          lambda: read_raw_sequence(Path(scene_dir), split, entries, dropped),
+                          {"source": "cambridge", "image_size": image_size}, (image_size,),
+                          workers, progress)
 
 
 def prepare_cambridge(
