@@ -44,21 +44,14 @@ import logging
 import os
 import re
 from decimal import Decimal, InvalidOperation
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from robustloc.data.images import copy_resized
-from robustloc.data.layout import META_FILE, TIMESTAMP_SECONDS, image_path
-from robustloc.data.prepare.writer import (
-    begin_sequence,
-    common_image_size,
-    finish_sequence,
-    is_finished,
-    run_parallel,
-    select_raw_folders,
-)
+from robustloc.data.layout import META_FILE, TIMESTAMP_SECONDS
+from robustloc.data.prepare.writer import RawSequence, select_raw_folders, write_sequence
 from robustloc.textfiles import read_lines
 
 log = logging.getLogger("robustloc.prepare")
@@ -328,20 +321,9 @@ def _frame_record(reference: str, enu_to_ecef: np.ndarray) -> dict:
     }
 
 
-def prepare_recording(
-    recording: str | os.PathLike,
-    seq_dir: str | os.PathLike,
-    frame: dict,
-    image_size: int = 128,
-    workers: int = 1,
-    progress: bool = True,
-) -> Path:
-    """Prepare one raw recording folder into the sequence folder ``seq_dir`` (resumable), its
-    poses in the environment ``frame`` (a :func:`_frame_record`)."""
-    recording, seq_dir = Path(recording), Path(seq_dir)
-    if is_finished(seq_dir):
-        log.info("%s: already prepared, skipped", seq_dir)
-        return seq_dir
+def read_recording(recording: Path, frame: dict) -> RawSequence:
+    """The frames with a pose of one raw recording folder, in the environment ``frame`` (a
+    :func:`_frame_record`); what was skipped is logged in one line."""
     if not recording.is_dir():
         raise FileNotFoundError(f"{recording}: not found (expected {_LAYOUT})")
     transformations = recording / "Transformations.txt"
@@ -381,14 +363,11 @@ def prepare_recording(
         log.warning("%s: %d of %d frames have neither a GNSS nor a VIO pose; skipped",
                     recording, int((~has).sum()), len(frames))
     kept = frames[has]
-    begin_sequence(seq_dir, {"source": "4seasons", "image_size": image_size})
-    tasks = [(str(cam0 / f"{ts}.png"), str(image_path(seq_dir, ts)), image_size)
-             for ts in kept.tolist()]
-    sizes = run_parallel(copy_resized, tasks, workers, desc=seq_dir.name, progress=progress)
+    log.info("%s: %d frames with a pose (%d keyframes); skipped %d frames without a pose, "
+             "%d non-finite GNSSPoses.txt rows, %d non-finite result.txt rows",
+             recording, len(kept), int(good_kf.sum()), int((~has).sum()), kf_skipped, vio_skipped)
     meta = {
-        "source": "4seasons",
         TIMESTAMP_SECONDS: 1e-9,
-        "image_size": common_image_size(seq_dir, sizes),
         "camera": None,
         "raw": str(recording),
         "skipped_without_pose": int((~has).sum()),
@@ -400,11 +379,7 @@ def prepare_recording(
         "transforms_used": {b: blocks[b] for b in CHAIN_BLOCKS},
         "transformations": transformations.read_text(),
     }
-    finish_sequence(seq_dir, kept, poses, meta)
-    log.info("%s: %d frames with a pose (%d keyframes); skipped %d frames without a pose, "
-             "%d non-finite GNSSPoses.txt rows, %d non-finite result.txt rows",
-             seq_dir, len(kept), int(good_kf.sum()), int((~has).sum()), kf_skipped, vio_skipped)
-    return seq_dir
+    return RawSequence(kept, poses, [str(cam0 / f"{ts}.png") for ts in kept.tolist()], meta)
 
 
 def prepare_fourseasons(
@@ -426,7 +401,9 @@ def prepare_fourseasons(
         frame = _frame_record(names[0],
                               enu_frame(read_transformations(reference / "Transformations.txt")))
     return [
-        prepare_recording(Path(raw_root) / name, scene_dir / sequence_name(name), frame,
-                          image_size, workers, progress)
+        write_sequence(scene_dir / sequence_name(name),
+                       partial(read_recording, Path(raw_root) / name, frame),
+                       {"source": "4seasons", "image_size": image_size}, (image_size,), workers,
+                       progress)
         for name in names
     ]

@@ -6,23 +6,16 @@ from __future__ import annotations
 
 import logging
 import os
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from robustloc.data.images import copy_resized
-from robustloc.data.layout import TIMESTAMP_SECONDS, image_path
+from robustloc.data.layout import TIMESTAMP_SECONDS
 from robustloc.data.poses import read_pose_file
-from robustloc.data.prepare.writer import (
-    begin_sequence,
-    common_image_size,
-    finish_sequence,
-    is_finished,
-    run_parallel,
-    timestamped_pngs,
-)
+from robustloc.data.prepare.writer import RawSequence, timestamped_pngs, write_sequence
 
-__all__ = ["REFERENCE_IMAGES", "prepare_reference", "prepare_reference_sequence",
+__all__ = ["REFERENCE_IMAGES", "prepare_reference", "read_reference_sequence",
            "reference_pose_file"]
 
 log = logging.getLogger("robustloc.prepare")
@@ -42,24 +35,13 @@ def reference_pose_file(poses_dir: str | os.PathLike, sequence: str) -> Path:
     )
 
 
-def prepare_reference_sequence(
-    images_dir: str | os.PathLike,
-    pose_file: str | os.PathLike,
-    seq_dir: str | os.PathLike,
-    image_size: int = 128,
-    drop_trailing_images: bool = False,
-    workers: int = 1,
-    progress: bool = True,
-) -> Path:
+def read_reference_sequence(images_dir: Path, pose_file: Path,
+                            drop_trailing_images: bool = False) -> RawSequence:
     """One sequence of the public RobustLoc package: sorted images, one pose row each, in order.
 
     With ``drop_trailing_images`` the images after the last pose row are dropped (the public code
     drops the last 13 images of 2014-06-23-15-41-25 this way); any other mismatch is an error.
     """
-    images_dir, seq_dir = Path(images_dir), Path(seq_dir)
-    if is_finished(seq_dir):
-        log.info("%s: already prepared, skipped", seq_dir)
-        return seq_dir
     images = timestamped_pngs(images_dir, f"the reference package's {REFERENCE_IMAGES}/"
                               "<timestamp>.png images")
     poses = read_pose_file(pose_file)
@@ -74,20 +56,14 @@ def prepare_reference_sequence(
             hint = " (use --drop-trailing-images to drop the extra ones)" if extra else ""
             raise ValueError(f"{pose_file}: {len(poses)} pose rows but {images_dir} holds "
                              f"{len(stamps)} images; expected one row per image{hint}")
-    begin_sequence(seq_dir, {"source": "reference", "image_size": image_size})
-    tasks = [(str(images[ts]), str(image_path(seq_dir, ts)), image_size) for ts in stamps.tolist()]
-    sizes = run_parallel(copy_resized, tasks, workers, desc=seq_dir.name, progress=progress)
     meta = {
-        "source": "reference",
         TIMESTAMP_SECONDS: 1e-6,
-        "image_size": common_image_size(seq_dir, sizes),
         "camera": None,
         "raw": str(images_dir),
         "pose_file": str(pose_file),
         "pose_frame": "as distributed: vehicle-to-world, t = UTM (northing, easting, altitude)",
     }
-    finish_sequence(seq_dir, stamps, poses, meta)
-    return seq_dir
+    return RawSequence(stamps, poses, [str(images[ts]) for ts in stamps.tolist()], meta)
 
 
 def prepare_reference(
@@ -111,9 +87,10 @@ def prepare_reference(
     if not names:
         raise FileNotFoundError(f"{images_root}: no <sequence>/{image_folder} folder found")
     return [
-        prepare_reference_sequence(images_root / name / image_folder,
-                                   reference_pose_file(poses_dir, name),
-                                   Path(out_root) / scene / name, image_size,
-                                   drop_trailing_images, workers, progress)
+        write_sequence(Path(out_root) / scene / name,
+                       partial(read_reference_sequence, images_root / name / image_folder,
+                               reference_pose_file(poses_dir, name), drop_trailing_images),
+                       {"source": "reference", "image_size": image_size}, (image_size,),
+                       workers, progress)
         for name in names
     ]
