@@ -33,6 +33,7 @@ import csv
 import logging
 import os
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -43,15 +44,13 @@ from PIL import Image
 from scipy.spatial.transform import Rotation, Slerp
 
 from robustloc.data.images import png_size, read_png, save_png
-from robustloc.data.layout import TIMESTAMP_SECONDS, image_path
+from robustloc.data.layout import TIMESTAMP_SECONDS
 from robustloc.data.prepare.writer import (
-    begin_sequence,
+    RawSequence,
     common_image_size,
-    finish_sequence,
-    is_finished,
-    run_parallel,
     select_raw_folders,
     timestamped_pngs,
+    write_sequence,
 )
 from robustloc.textfiles import read_lines
 
@@ -348,19 +347,10 @@ def _prepare_image(task: tuple[str, str, int]) -> tuple[int, int, int, int]:
     return rgb.shape[0], rgb.shape[1], out.shape[0], out.shape[1]
 
 
-def prepare_traversal(
-    traversal: str | os.PathLike,
-    seq_dir: str | os.PathLike,
-    image_size: int = 128,
-    models_dir: str | os.PathLike | None = None,
-    workers: int = 1,
-    progress: bool = True,
-) -> Path:
-    """Prepare one raw traversal folder into the sequence folder ``seq_dir`` (resumable)."""
-    traversal, seq_dir = Path(traversal), Path(seq_dir)
-    if is_finished(seq_dir):
-        log.info("%s: already prepared, skipped", seq_dir)
-        return seq_dir
+def read_traversal(traversal: Path, models_dir: str | os.PathLike | None = None) -> RawSequence:
+    """The images with a pose of one raw traversal folder (:func:`poses_at_images`); what has
+    no pose is logged and skipped. Its ``describe`` records the raw and the written image size
+    and, with the camera model of ``models_dir``, the intrinsics scaled to the written size."""
     if not traversal.is_dir():
         raise FileNotFoundError(f"{traversal}: not found (expected {_LAYOUT})")
     stamps_file = traversal / "stereo.timestamps"
@@ -389,28 +379,21 @@ def prepare_traversal(
     if not inside.any():
         raise ValueError(f"{traversal}: no image timestamp inside the INS time range")
     camera = CameraModel.load(models_dir) if models_dir is not None else None
-    options = {"source": "robotcar", "image_size": image_size, "undistort": camera is not None}
-    begin_sequence(seq_dir, options)
+
+    def describe(seq_dir: Path, shapes: list[tuple[int, int, int, int]]) -> dict:
+        out_size = common_image_size(seq_dir, (s[2:] for s in shapes))
+        raw_h, raw_w = shapes[0][:2]
+        camera_meta = None
+        if camera is not None:
+            sy, sx = out_size[0] / raw_h, out_size[1] / raw_w
+            camera_meta = {"fx": camera.fx * sx, "fy": camera.fy * sy,
+                           "cx": camera.cx * sx, "cy": camera.cy * sy}
+        return {"image_size": out_size, "camera": camera_meta, "raw_image_size": [raw_h, raw_w]}
+
     kept = stamps[inside]
-    tasks = [(str(images[ts]), str(image_path(seq_dir, ts)), image_size) for ts in kept.tolist()]
-    shapes = run_parallel(
-        _prepare_image, tasks, workers, desc=seq_dir.name, progress=progress,
-        initializer=_init_worker, initargs=(str(models_dir) if models_dir else None,),
-    )
-    out_size = common_image_size(seq_dir, (s[2:] for s in shapes))
-    raw_h, raw_w = shapes[0][:2]
-    camera_meta = None
-    if camera is not None:
-        sy, sx = out_size[0] / raw_h, out_size[1] / raw_w
-        camera_meta = {"fx": camera.fx * sx, "fy": camera.fy * sy,
-                       "cx": camera.cx * sx, "cy": camera.cy * sy}
     meta = {
-        "source": "robotcar",
         TIMESTAMP_SECONDS: 1e-6,
-        "image_size": out_size,
-        "camera": camera_meta,
         "raw": str(traversal),
-        "raw_image_size": [raw_h, raw_w],
         "undistorted": camera is not None,
         "bayer_pattern": BAYER_PATTERN,
         "skipped_outside_ins": int((~inside).sum()),
@@ -418,8 +401,7 @@ def prepare_traversal(
         "pose_frame": "INS vehicle-to-world; t = UTM (northing, easting, altitude) m; "
         "R = Rz(yaw) Ry(pitch) Rx(roll)",
     }
-    finish_sequence(seq_dir, kept, poses, meta)
-    return seq_dir
+    return RawSequence(kept, poses, [str(images[ts]) for ts in kept.tolist()], meta, describe)
 
 
 def prepare_robotcar(
@@ -434,8 +416,12 @@ def prepare_robotcar(
 ) -> list[Path]:
     """Prepare the traversals ``sequences`` (default: all) of ``raw_root`` as ``out_root/scene``."""
     names = select_raw_folders(raw_root, sequences, "stereo.timestamps", "RobotCar", "traversal")
+    options = {"source": "robotcar", "image_size": image_size, "undistort": models_dir is not None}
     return [
-        prepare_traversal(Path(raw_root) / name, Path(out_root) / scene / name, image_size,
-                          models_dir, workers, progress)
+        write_sequence(Path(out_root) / scene / name,
+                       partial(read_traversal, Path(raw_root) / name, models_dir), options,
+                       (image_size,), workers, progress, convert=_prepare_image,
+                       initializer=_init_worker,
+                       initargs=(str(models_dir) if models_dir else None,))
         for name in names
     ]
