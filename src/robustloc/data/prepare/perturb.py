@@ -20,9 +20,9 @@ reproduces them exactly.
 
 from __future__ import annotations
 
-import logging
 import os
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -31,15 +31,8 @@ import torch
 from robustloc.data.corruptions import KINDS as _ALL_KINDS
 from robustloc.data.corruptions import check_kind, corrupt_image, frame_seed, seed32
 from robustloc.data.images import png_size, read_png, save_png
-from robustloc.data.layout import image_path, is_complete, read_sequence
-from robustloc.data.prepare.writer import (
-    begin_sequence,
-    finish_sequence,
-    is_finished,
-    run_parallel,
-)
-
-log = logging.getLogger("robustloc.prepare")
+from robustloc.data.layout import is_complete, read_sequence
+from robustloc.data.prepare.writer import RawSequence, write_sequence
 
 KINDS = _ALL_KINDS[:5]
 """The kinds of the offline perturbed scenes (the paper's weather corruptions and noise)."""
@@ -96,8 +89,8 @@ def _init_worker() -> None:
     torch.set_num_threads(1)
 
 
-def _perturb_task(task: tuple[str, str, tuple, tuple, int, int]) -> list[str]:
-    src, dst, choose, always, severity, seed = task
+def _perturb_task(task: tuple[tuple[str, int], str, tuple, tuple, int]) -> list[str]:
+    (src, seed), dst, choose, always, severity = task
     preset = PerturbationPreset(tuple(choose), tuple(always))
     kinds = frame_kinds(preset, seed)
     if png_size(dst) is None:
@@ -106,42 +99,26 @@ def _perturb_task(task: tuple[str, str, tuple, tuple, int, int]) -> list[str]:
     return kinds
 
 
-def perturb_sequence(
-    src_dir: str | os.PathLike,
-    dst_dir: str | os.PathLike,
-    preset: PerturbationPreset,
-    severity: int = 3,
-    seed: int = 0,
-    workers: int = 1,
-    progress: bool = True,
-) -> Path:
-    """Write a perturbed copy of a prepared sequence (same poses, corrupted images)."""
-    dst_dir = Path(dst_dir)
-    if is_finished(dst_dir):
-        log.info("%s: already prepared, skipped", dst_dir)
-        return dst_dir
+def read_source_sequence(src_dir: Path, preset: PerturbationPreset, severity: int, seed: int,
+                         options: dict) -> RawSequence:
+    """A prepared sequence to perturb: its frames, poses and meta, each frame's source its image
+    and its seed (:func:`~robustloc.data.corruptions.frame_seed`); ``describe`` counts the
+    kinds applied (recorded with ``options`` in ``meta.json``)."""
     for kind in preset.choose + preset.always:
         _check_kind(kind, severity)
     seq = read_sequence(src_dir)
-    options = {"source": "perturb", "choose": list(preset.choose), "always": list(preset.always),
-               "severity": severity, "seed": seed, "from": str(Path(src_dir).resolve())}
-    begin_sequence(dst_dir, options)
-    tasks = [
-        (str(p), str(image_path(dst_dir, ts)), preset.choose, preset.always, severity,
-         frame_seed(seed, seq.name, ts))
-        for ts, p in zip(seq.timestamps.tolist(), seq.image_paths, strict=True)
-    ]
-    applied = run_parallel(_perturb_task, tasks, workers, desc=dst_dir.name, progress=progress,
-                           initializer=_init_worker if workers > 1 else None)
-    counts: dict[str, int] = {}
-    for kinds in applied:
-        for kind in kinds:
-            counts[kind] = counts.get(kind, 0) + 1
-    meta = dict(seq.meta)
-    meta.update(source="perturb", perturbation={**options, "counts": counts},
-                perturbed_from=seq.meta.get("source"))
-    finish_sequence(dst_dir, seq.timestamps, seq.poses, meta)
-    return dst_dir
+
+    def describe(_: Path, applied: list[list[str]]) -> dict:
+        counts: dict[str, int] = {}
+        for kinds in applied:
+            for kind in kinds:
+                counts[kind] = counts.get(kind, 0) + 1
+        return {"perturbation": {**options, "counts": counts}}
+
+    sources = [(str(p), frame_seed(seed, seq.name, ts))
+               for ts, p in zip(seq.timestamps.tolist(), seq.image_paths, strict=True)]
+    meta = {**seq.meta, "perturbed_from": seq.meta.get("source")}
+    return RawSequence(seq.timestamps, seq.poses, sources, meta, describe)
 
 
 def perturb_scene(
@@ -173,8 +150,14 @@ def perturb_scene(
     if src_scene.resolve() == dst_scene.resolve():
         raise ValueError(f"{dst_scene}: the perturbed scene must differ from its source scene")
     for name in sequences:
-        perturb_sequence(src_scene / name, dst_scene / name, preset, severity, seed, workers,
-                         progress)
+        options = {"source": "perturb", "choose": list(preset.choose),
+                   "always": list(preset.always), "severity": severity, "seed": seed,
+                   "from": str((src_scene / name).resolve())}
+        write_sequence(dst_scene / name,
+                       partial(read_source_sequence, src_scene / name, preset, severity, seed,
+                               options),
+                       options, (preset.choose, preset.always, severity), workers, progress,
+                       convert=_perturb_task, initializer=_init_worker if workers > 1 else None)
     if link_others:
         for other in sorted(p for p in src_scene.iterdir() if p.is_dir() and is_complete(p)):
             link = dst_scene / other.name
