@@ -33,6 +33,7 @@ import logging
 import os
 import re
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -190,24 +191,6 @@ def read_raw_sequence(scene_dir: Path, split: str, entries: list[Entry],
                        np.stack([e.pose for e in entries]), [str(s) for s in sources], meta)
 
 
-def prepare_sequence(
-    scene_dir: str | os.PathLike,
-    seq_dir: str | os.PathLike,
-    split: str,
-    entries: list[Entry],
-    image_size: int = 128,
-    workers: int = 1,
-    progress: bool = True,
-    dropped: list[dict] | None = None,
-) -> Path:
-    """Prepare the images ``entries`` of one raw sequence into ``seq_dir`` (resumable);
-    ``dropped`` lists the lines left out as broken (recorded in ``meta.json``)."""
-    return write_sequence(seq_dir,
-                          lambda: read_raw_sequence(Path(scene_dir), split, entries, dropped),
-                          {"source": "cambridge", "image_size": image_size}, (image_size,),
-                          workers, progress)
-
-
 def prepare_cambridge(
     raw_root: str | os.PathLike,
     out_root: str | os.PathLike,
@@ -226,7 +209,9 @@ def prepare_cambridge(
         with scene_lock(Path(out_root) / scene_name(scene)):
             dropped: dict[str, list[dict]] = {}
             for seq, (split, entries) in sorted(scene_sequences(scene_dir, dropped).items()):
-                out.append(prepare_sequence(scene_dir, Path(out_root) / scene_name(scene) / seq,
-                                            split, entries, image_size, workers, progress,
-                                            dropped.get(seq)))
+                out.append(write_sequence(
+                    Path(out_root) / scene_name(scene) / seq,
+                    partial(read_raw_sequence, scene_dir, split, entries, dropped.get(seq)),
+                    {"source": "cambridge", "image_size": image_size}, (image_size,), workers,
+                    progress))
     return out

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import re
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -143,20 +144,6 @@ def read_raw_sequence(raw_seq: Path, split: str) -> RawSequence:
                        [str(raw_seq / f"frame-{f:06d}.color.png") for f in frames], meta)
 
 
-def prepare_sequence(
-    raw_seq: str | os.PathLike,
-    seq_dir: str | os.PathLike,
-    split: str,
-    image_size: int = 128,
-    workers: int = 1,
-    progress: bool = True,
-) -> Path:
-    """Prepare one raw ``seq-XX`` folder into the sequence folder ``seq_dir`` (resumable)."""
-    return write_sequence(seq_dir, lambda: read_raw_sequence(Path(raw_seq), split),
-                          {"source": "7scenes", "image_size": image_size}, (image_size,),
-                          workers, progress)
-
-
 def scene_splits(scene_dir: Path) -> dict[str, str]:
     """``{sequence: "train" | "test"}`` from the split files of a raw scene folder."""
     out: dict[str, str] = {}
@@ -186,7 +173,9 @@ def prepare_sevenscenes(
         scene_dir = Path(raw_root) / scene
         with scene_lock(Path(out_root) / scene_name(scene)):
             for seq, split in sorted(scene_splits(scene_dir).items()):
-                out.append(prepare_sequence(scene_dir / seq,
-                                            Path(out_root) / scene_name(scene) / seq, split,
-                                            image_size, workers, progress))
+                out.append(write_sequence(
+                    Path(out_root) / scene_name(scene) / seq,
+                    partial(read_raw_sequence, scene_dir / seq, split),
+                    {"source": "7scenes", "image_size": image_size}, (image_size,), workers,
+                    progress))
     return out
