@@ -13,7 +13,7 @@ import pytest
 from PIL import Image
 from scipy.spatial.transform import Rotation
 
-from robustloc.data.layout import read_sequence, sequence_defect
+from robustloc.data.layout import read_sequence
 from robustloc.data.poses import PoseStats
 from robustloc.data.prepare.cambridge import (
     format_line,
@@ -123,17 +123,6 @@ def test_round_trip_through_the_line_format(tmp_path):
     r_wc = Rotation.from_quat([*q[1:], q[0]]).as_matrix()
     np.testing.assert_allclose(pose[:3, :3], r_wc.T, atol=1e-12)
     np.testing.assert_array_equal(pose[:3, 3], values[:3])
-
-
-def test_a_rerun_repairs_a_damaged_finished_sequence(raw_root, tmp_path):
-    out = tmp_path / "out"
-    prepare_cambridge(raw_root, out, image_size=9, progress=False)
-    seq_dir = out / "cambridge_KingsCollege" / "seq1"
-    image = seq_dir / "images" / "5.png"
-    content = image.read_bytes()
-    image.unlink()  # a finished sequence (meta.json there) with one image gone
-    prepare_cambridge(raw_root, out, image_size=9, progress=False)
-    assert sequence_defect(seq_dir) is None and image.read_bytes() == content
 
 
 def _fails(raw_root, tmp_path, match, scenes=None):

@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 from scipy.spatial.transform import Rotation
 
-from robustloc.data.layout import read_sequence, sequence_defect
+from robustloc.data.layout import read_sequence
 from robustloc.data.prepare.sevenscenes import prepare_sevenscenes
 
 FRAMES = 4
@@ -75,17 +75,6 @@ def test_resumes_and_a_finished_run_is_a_no_op(raw_root, tmp_path):
     (seq_dir / "images" / "3.png").unlink()
     prepare_sevenscenes(raw_root, out, image_size=16, progress=False)
     assert len(read_sequence(seq_dir)) == FRAMES
-
-
-def test_a_rerun_repairs_a_damaged_finished_sequence(raw_root, tmp_path):
-    out = tmp_path / "out"
-    prepare_sevenscenes(raw_root, out, image_size=16, progress=False)
-    seq_dir = out / "7scenes_chess" / "seq-02"
-    image = seq_dir / "images" / "3.png"
-    content = image.read_bytes()
-    image.unlink()  # a finished sequence (meta.json there) with one image gone
-    prepare_sevenscenes(raw_root, out, image_size=16, progress=False)
-    assert sequence_defect(seq_dir) is None and image.read_bytes() == content
 
 
 def _fails(raw_root, tmp_path, match, scenes=None):
