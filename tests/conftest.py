@@ -19,6 +19,12 @@ import torch
 
 from tests.helpers import train_tiny_run, write_tiny_scene
 
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # One process per core under pytest-xdist: a second torch thread in each (and in the
+    # commands the tests start) would only make two workers contend for the same two cores.
+    os.environ["OMP_NUM_THREADS"] = "1"
+    torch.set_num_threads(1)
+
 
 def _env_path(variable: str, what: str, kind: str) -> Path:
     value = os.environ.get(variable)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -114,6 +116,52 @@ def train_tiny_run(root: Path, run_dir: Path, *overrides: str) -> Path:
     (run_dir / ".hydra").mkdir(parents=True, exist_ok=True)
     OmegaConf.save(cfg, run_dir / ".hydra" / "config.yaml")
     return run_dir
+
+
+def run_hydra_app(main: Callable[[], object], *args: str) -> int:
+    """A ``@hydra.main`` app run in this process as its console script runs it (``sys.argv`` =
+    ``args``, ``HYDRA_FULL_ERROR=0``): its exit status (the ``SystemExit`` code, 0 on return;
+    a message given to ``SystemExit`` goes to stderr with status 1, as the interpreter does).
+
+    A Hydra job configures process-wide state that a console script's process would take with
+    it when it ends: the logging handlers (a file handler on the run folder's log), environment
+    variables (Lightning's seed), torch's thread count and the global Hydra instance. All of it
+    is put back, so that the next test starts as this one did."""
+    import logging
+
+    from hydra.core.global_hydra import GlobalHydra
+
+    manager = logging.Logger.manager
+    loggers = {name: (lg.level, list(lg.handlers), lg.propagate, lg.disabled)
+               for name, lg in [("", logging.getLogger()), *manager.loggerDict.items()]
+               if isinstance(lg, logging.Logger)}
+    environ, argv, threads = dict(os.environ), sys.argv, torch.get_num_threads()
+    os.environ["HYDRA_FULL_ERROR"] = "0"
+    sys.argv = ["robustloc-app", *args]
+    try:
+        main()
+        status = 0
+    except SystemExit as done:
+        if isinstance(done.code, str):
+            print(done.code, file=sys.stderr)  # what the interpreter prints as it exits
+        status = done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
+    finally:
+        sys.argv = argv
+        os.environ.clear()
+        os.environ.update(environ)
+        torch.set_num_threads(threads)
+        GlobalHydra.instance().clear()
+        for name, lg in [("", logging.getLogger()), *manager.loggerDict.items()]:
+            if not isinstance(lg, logging.Logger):
+                continue
+            level, handlers, propagate, disabled = loggers.get(name, (logging.NOTSET, [], True,
+                                                                     False))
+            for handler in set(lg.handlers) - set(handlers):
+                handler.close()
+            lg.setLevel(level)
+            lg.handlers[:] = handlers
+            lg.propagate, lg.disabled = propagate, disabled
+    return status
 
 
 REPORT_SEQUENCES = ("test_a", "test_b")

@@ -4,16 +4,13 @@ Every case asserts that the command fails with a non-zero exit status, that its 
 naming the file, key or value at fault (no traceback), and that no file that existed before the
 command changed. Commands run in-process through their console-script entry points (the exit
 status is the return value or the ``SystemExit`` code), so that the corpus stays fast; the Hydra
-apps run as subprocesses.
+apps run in-process as well, their process-wide state put back after each case.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
 import shutil
-import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -21,6 +18,8 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
+
+from tests.helpers import run_hydra_app
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -61,12 +60,10 @@ def _convert(*args: str) -> int:
 
 
 def _hydra(module: str, monkeypatch, *args: str) -> int:
-    """A Hydra app as a subprocess (Hydra and Lightning configure process-wide logging, which
-    must not outlive one test): its exit status, its stderr passed on to this test's."""
-    done = subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True,
-                          timeout=600, env={**os.environ, "HYDRA_FULL_ERROR": "0"})
-    sys.stderr.write(done.stderr)
-    return done.returncode
+    """A Hydra app in this process (:func:`tests.helpers.run_hydra_app`): its exit status."""
+    import importlib
+
+    return run_hydra_app(importlib.import_module(module).main, *args)
 
 
 def _train(monkeypatch, root: Path, run_dir: Path, *args: str) -> int:

@@ -5,9 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,13 +23,6 @@ from robustloc.inference.robustness import (
 from robustloc.inference.robustness_cli import main
 
 pytestmark = pytest.mark.usefixtures("one_thread")
-
-
-def _command(*args: str) -> subprocess.CompletedProcess:
-    script = Path(sys.executable).with_name("robustloc-robustness")
-    launcher = ([str(script)] if script.is_file()
-                else [sys.executable, "-m", "robustloc.inference.robustness_cli"])
-    return subprocess.run([*launcher, *args], capture_output=True, text=True, timeout=600)
 
 
 def _errors(t: float, r: float) -> dict:
@@ -168,8 +158,7 @@ def test_bad_input_is_one_line_and_exit_status_2(tiny_run, tmp_path, capsys, arg
     assert message in err and len(err.strip().splitlines()) == 1
 
 
-def test_missing_checkpoint_from_the_console(tmp_path):
-    done = _command("--checkpoint", str(tmp_path / "none.ckpt"), "--out", str(tmp_path))
-    assert done.returncode == 2
-    assert done.stderr.strip() == (f"robustloc-robustness: {tmp_path / 'none.ckpt'}: "
-                                   "checkpoint not found")
+def test_missing_checkpoint_from_the_console(tmp_path, capsys):
+    assert main(["--checkpoint", str(tmp_path / "none.ckpt"), "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == (f"robustloc-robustness: {tmp_path / 'none.ckpt'}: "
+                                               "checkpoint not found")

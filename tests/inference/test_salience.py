@@ -4,9 +4,6 @@ hand-computed case, and robustloc-salience writes overlays and the class table."
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -83,14 +80,11 @@ def test_overlay_puts_the_frame_beside_its_heat_map():
 
 
 def test_salience_command_on_a_synthetic_scene(tiny_run, tiny_synthetic, tmp_path):
-    script = Path(sys.executable).with_name("robustloc-salience")
-    launcher = ([str(script)] if script.is_file()
-                else [sys.executable, "-m", "robustloc.inference.salience_cli"])
-    done = subprocess.run([*launcher, "--checkpoint", str(tiny_run / "checkpoints" / "last.ckpt"),
-                           "--root", str(tiny_synthetic), "--scene", "synth_loop",
-                           "--sequences", "test_a", "--frames", "3", "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-2000:]
+    from robustloc.inference.salience_cli import main
+
+    assert main(["--checkpoint", str(tiny_run / "checkpoints" / "last.ckpt"),
+                 "--root", str(tiny_synthetic), "--scene", "synth_loop",
+                 "--sequences", "test_a", "--frames", "3", "--out", str(tmp_path)]) == 0
     record = json.loads((tmp_path / "salience.json").read_text())
     assert record["method"].startswith("gradient x input")
     assert len(record["frames"]) == 3

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 
 import pytest
 import yaml
@@ -114,18 +113,17 @@ def test_two_scenes_average_their_per_scene_values_not_the_pooled_frames(tmp_pat
     assert average == "| Average | - | - | - | - |"
 
 
-def test_command_writes_both_tables(tmp_path):
+def test_command_writes_both_tables(tmp_path, capsys):
+    from robustloc.paper.landmarks import main
+
     (tmp_path / "sweeps").mkdir()
-    done = subprocess.run([sys.executable, "-m", "robustloc.paper.landmarks", "--sweeps",
-                           str(tmp_path / "sweeps"), "--out", str(tmp_path / "out")],
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
+    assert main(["--sweeps", str(tmp_path / "sweeps"), "--out", str(tmp_path / "out")]) == 0
     assert (tmp_path / "out" / "7scenes.md").read_text().startswith("## 7-Scenes")
     assert (tmp_path / "out" / "cambridge.md").is_file()
-    bad = subprocess.run([sys.executable, "-m", "robustloc.paper.landmarks", "--sweeps",
-                          str(tmp_path / "none"), "--out", str(tmp_path / "out")],
-                         capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "none" in bad.stderr
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as bad:
+        main(["--sweeps", str(tmp_path / "none"), "--out", str(tmp_path / "out")])
+    assert bad.value.code == 2 and "none" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from robustloc.training.run import run
+from tests.helpers import run_hydra_app
 from tests.training.test_run import TINY, _cfg, _results
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -75,6 +76,9 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 240.0) -> Non
         time.sleep(0.05)
 
 
+# A real process receiving the signal mid-training, end to end (slow: a Lightning start-up per
+# case); the in-process peers are tests/test_faults.py's SIGUSR1 and signal-during-setup cases.
+@pytest.mark.slow
 @pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGUSR1], ids=["SIGTERM", "SIGUSR1"])
 def test_signal_saves_last_ckpt_records_preempted_and_exits_non_zero(tiny_root, tmp_path, stop):
     ckpts = tmp_path / "checkpoints"
@@ -99,20 +103,21 @@ def test_signal_saves_last_ckpt_records_preempted_and_exits_non_zero(tiny_root, 
     assert f"robustloc: preempted by {stop.name} at step {step}" in out
 
 
-def test_unwritable_checkpoint_stops_at_once_with_one_line(tiny_root, tmp_path):
+def test_unwritable_checkpoint_stops_at_once_with_one_line(tiny_root, tmp_path, capsys):
+    from robustloc.training.train import main
+
     # A file where the checkpoint folder should be: no write can succeed, even as root.
     (tmp_path / "checkpoints").write_text("not a folder\n")
-    cmd = [*_train_command(), f"data_root={tiny_root}", *TINY, "trainer.max_steps=6",
-           "trainer.limit_val_batches=0", "callbacks.last_checkpoint.every_n_train_steps=2",
-           f"run_dir={tmp_path}"]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,
-                          timeout=300)
-    assert done.returncode == 1
-    last_line = done.stderr.strip().splitlines()[-1]
+    status = run_hydra_app(main, f"data_root={tiny_root}", *TINY, "trainer.max_steps=6",
+                           "trainer.limit_val_batches=0",
+                           "callbacks.last_checkpoint.every_n_train_steps=2",
+                           f"run_dir={tmp_path}")
+    err = capsys.readouterr().err
+    assert status == 1
+    last_line = err.strip().splitlines()[-1]
     assert last_line.startswith(f"robustloc: {tmp_path / 'checkpoints' / 'last.ckpt'}: "
-                                "cannot write the checkpoint ("), done.stderr[-3000:]
-    assert "Traceback" not in done.stderr
+                                "cannot write the checkpoint ("), err[-3000:]
+    assert "Traceback" not in err
     res = _results(tmp_path)
     assert res["status"] == "failed" and "cannot write the checkpoint" in res["error"]
     assert res["test"] is None

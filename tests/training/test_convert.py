@@ -5,8 +5,6 @@ eval run) and ``robustloc-stream`` (its checkpoint loader and command) accept.""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,14 +26,6 @@ from tests.authors_network import authors_forward, authors_layout, random_author
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 MEAN, STD = [5736000.0, 620000.0, 110.0], [40.0, 35.0, 1.5]
-
-
-def convert(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    script = Path(sys.executable).with_name("robustloc-convert")  # the console script
-    launcher = [str(script)] if script.is_file() else [sys.executable, "-m",
-                                                       "robustloc.training.convert"]
-    return subprocess.run([*launcher, *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=300)
 
 
 @pytest.fixture(scope="module")
@@ -139,13 +129,12 @@ def test_command_errors_are_one_line_naming_the_key(theirs, tmp_path, capsys):
     source, state, _ = theirs
     broken = {k: v for k, v in state.items() if k != "gatt.norm_list.1.bias"}
     torch.save({"model_state_dict": broken}, tmp_path / "broken.pth.tar")
-    done = convert("--from", "reference", str(tmp_path / "broken.pth.tar"), "--out",
-                   str(tmp_path / "a" / "model.ckpt"), cwd=tmp_path)
-    assert done.returncode == 1
-    assert done.stderr.count("\n") == 1 and "missing key 'gatt.norm_list.1.bias'" in done.stderr
+    assert convert_main(["--from", "reference", str(tmp_path / "broken.pth.tar"), "--out",
+                         str(tmp_path / "a" / "model.ckpt")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "missing key 'gatt.norm_list.1.bias'" in err
     (tmp_path / "b").mkdir()
     (tmp_path / "b" / "config.yaml").write_text("mine: 1\n")
-    # The other errors in-process (the console script's exit status is checked above).
     assert convert_main(["--from", "reference", str(source), "--out",
                          str(tmp_path / "b" / "m.ckpt")]) == 1
     assert "config.yaml: exists" in capsys.readouterr().err

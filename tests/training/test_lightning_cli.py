@@ -4,8 +4,6 @@ checkpoints that rebuild the network alone."""
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -142,18 +140,19 @@ def test_help_lists_every_option(capsys):
         assert done.value.code == 0
 
 
-def test_console_script_exits_0_after_a_run_and_non_zero_on_a_bad_argument(tiny_root, tmp_path):
-    script = Path(sys.executable).with_name("robustloc")
-    command = [str(script)] if script.is_file() else [
-        sys.executable, "-m", "robustloc.training.lightning_cli"]
+def test_console_script_exits_0_after_a_run_and_non_zero_on_a_bad_argument(tiny_root, tmp_path,
+                                                                           capsys):
+    """The console script's entry point (the subprocess test of its exit status is
+    tests/test_commands.py's)."""
+    from robustloc.training.cli import main as console
+
     config = _config(tiny_root, tmp_path / "run")
-    done = subprocess.run([*command, "fit", "--config", str(config)], capture_output=True,
-                          text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert "RobustLocCLI object" not in done.stdout + done.stderr
-    bad = subprocess.run([*command, "fit", "--config", str(config), "--trainer.max_epochs",
-                          "many"], capture_output=True, text=True, timeout=600)
-    assert bad.returncode == 2
+    assert console(["fit", "--config", str(config)]) == 0
+    out = capsys.readouterr()
+    assert "RobustLocCLI object" not in out.out + out.err
+    with pytest.raises(SystemExit) as bad:
+        console(["fit", "--config", str(config), "--trainer.max_epochs", "many"])
+    assert bad.value.code == 2
 
 
 def test_the_resume_command_repeats_the_run_s_own_arguments():

@@ -65,14 +65,28 @@ def _weights(path):
     return torch.load(path, map_location="cpu", weights_only=True)
 
 
-def test_same_seed_same_weights_and_an_interrupted_run_resumes_to_them(tmp_path, monkeypatch):
-    a = pt.pretrain(tmp_path / "a", TINY, tmp_path / "corpus", progress=False, log=lambda m: None)
-    b = pt.pretrain(tmp_path / "b", TINY, tmp_path / "corpus", progress=False, log=lambda m: None)
-    wa, wb = _weights(a), _weights(b)
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    """TINY's corpus, rendered once for the module (rendering is most of a tiny pretraining)."""
+    return tmp_path_factory.mktemp("corpus")
+
+
+@pytest.fixture(scope="module")
+def pretrained(tmp_path_factory, corpus, one_thread):
+    """The trunk file of one TINY pretraining (at the tests' one thread, so that it is the
+    weights the same-seed test compares bit for bit), shared by the tests that only read it."""
+    return pt.pretrain(tmp_path_factory.mktemp("pretrained"), TINY, corpus, progress=False,
+                       log=lambda m: None)
+
+
+def test_same_seed_same_weights_and_an_interrupted_run_resumes_to_them(tmp_path, monkeypatch,
+                                                                      corpus, pretrained):
+    b = pt.pretrain(tmp_path / "b", TINY, corpus, progress=False, log=lambda m: None)
+    wa, wb = _weights(pretrained), _weights(b)
     assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
     # Another seed gives other weights.
     other = pt.pretrain(tmp_path / "c", pt.PretrainSpec(**{**TINY.__dict__, "seed": 1}),
-                        tmp_path / "corpus", progress=False, log=lambda m: None)
+                        corpus, progress=False, log=lambda m: None)
     assert not all(torch.equal(wa[k], _weights(other)[k]) for k in wa
                    if wa[k].is_floating_point())
     # Killed after step 3 (its state saved at step 2), then run again: the same weights.
@@ -85,12 +99,12 @@ def test_same_seed_same_weights_and_an_interrupted_run_resumes_to_them(tmp_path,
 
     monkeypatch.setattr(pt, "_batch", dies_at_step_3)
     with pytest.raises(KeyboardInterrupt):
-        pt.pretrain(tmp_path / "d", TINY, tmp_path / "corpus", save_every=2, progress=False,
+        pt.pretrain(tmp_path / "d", TINY, corpus, save_every=2, progress=False,
                     log=lambda m: None)
     assert not (tmp_path / "d" / "synthetic-resnet18.pth").exists()
     monkeypatch.setattr(pt, "_batch", real_batch)
     said = []
-    d = pt.pretrain(tmp_path / "d", TINY, tmp_path / "corpus", save_every=2, progress=False,
+    d = pt.pretrain(tmp_path / "d", TINY, corpus, save_every=2, progress=False,
                     log=said.append)
     assert any("resuming resnet18 at step 2/4" in m for m in said)
     wd = _weights(d)
@@ -101,9 +115,10 @@ def test_same_seed_same_weights_and_an_interrupted_run_resumes_to_them(tmp_path,
 
 
 def test_weights_synthetic_loads_the_trunk_and_says_how_to_make_a_missing_one(tmp_path,
-                                                                              monkeypatch):
-    path = pt.pretrain(tmp_path, TINY, progress=False, log=lambda m: None)
-    monkeypatch.setenv("ROBUSTLOC_PRETRAINED_DIR", str(tmp_path))
+                                                                              monkeypatch,
+                                                                              pretrained):
+    path = pretrained
+    monkeypatch.setenv("ROBUSTLOC_PRETRAINED_DIR", str(path.parent))
     trunk = ResNetBackbone("resnet18", "synthetic")
     saved = _weights(path)
     assert torch.equal(trunk.stages[0][0].weight, saved["conv1.weight"])
@@ -114,14 +129,13 @@ def test_weights_synthetic_loads_the_trunk_and_says_how_to_make_a_missing_one(tm
     assert "\n" not in str(err.value)
 
 
-def test_pretrained_recipe_is_not_replaced_silently(tmp_path):
-    pt.pretrain(tmp_path, TINY, progress=False, log=lambda m: None)
+def test_pretrained_recipe_is_not_replaced_silently(corpus, pretrained):
     said = []
-    pt.pretrain(tmp_path, TINY, progress=False, log=said.append)
+    pt.pretrain(pretrained.parent, TINY, corpus, progress=False, log=said.append)
     assert any("up to date" in m for m in said)
     with pytest.raises(ValueError, match="another recipe"):
-        pt.pretrain(tmp_path, pt.PretrainSpec(**{**TINY.__dict__, "steps": 5}), progress=False,
-                    log=lambda m: None)
+        pt.pretrain(pretrained.parent, pt.PretrainSpec(**{**TINY.__dict__, "steps": 5}), corpus,
+                    progress=False, log=lambda m: None)
 
 
 def test_console_script_exit_status(tmp_path):

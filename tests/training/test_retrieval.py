@@ -5,8 +5,6 @@ results.json like a test run."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +26,7 @@ from robustloc.training.retrieval_baselines import (
 )
 from robustloc.training.run import instantiate_node
 from robustloc.training.summary import format_run_summary
+from tests.helpers import run_hydra_app
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -88,12 +87,6 @@ def test_a_query_whose_frame_is_in_the_database_has_zero_error(datamodule):
     np.testing.assert_array_equal(found, true)
 
 
-def _run(tiny_root: Path, run_dir: Path, *extra: str) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "robustloc.training.retrieval", f"data_root={tiny_root}", *DATA,
-           f"run_dir={run_dir}", *extra]
-    return subprocess.run(cmd, cwd=run_dir.parent, capture_output=True, text=True, timeout=300)
-
-
 def _run_here(tiny_root: Path, run_dir: Path, *extra: str) -> dict:
     """``robustloc-retrieval``'s job in-process; its ``results.json``."""
     from robustloc.training.retrieval_baselines import run
@@ -131,10 +124,14 @@ def test_console_writes_results_like_a_test_run_from_a_checkpoint(datamodule, ti
     assert oracle["test"]["t_mean"] <= res["test"]["t_mean"]
 
 
-def test_missing_checkpoint_fails_and_is_recorded(tiny_root, tmp_path):
-    done = _run(tiny_root, tmp_path / "bad", f"ckpt_path={tmp_path / 'none.ckpt'}")
-    assert done.returncode != 0
-    assert "ckpt_path:" in done.stderr and "does not exist" in done.stderr
+def test_missing_checkpoint_fails_and_is_recorded(tiny_root, tmp_path, capsys):
+    from robustloc.training.retrieval import main
+
+    status = run_hydra_app(main, f"data_root={tiny_root}", *DATA,
+                           f"run_dir={tmp_path / 'bad'}", f"ckpt_path={tmp_path / 'none.ckpt'}")
+    err = capsys.readouterr().err
+    assert status != 0
+    assert "ckpt_path:" in err and "does not exist" in err
     res = json.loads((tmp_path / "bad" / "results.json").read_text())
     assert res["status"] == "failed" and "does not exist" in res["error"]
 

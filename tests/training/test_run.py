@@ -33,7 +33,7 @@ from robustloc.training.configs import CONFIG_DIR
 from robustloc.training.mean_pose import mean_pose_errors
 from robustloc.training.run import run
 from robustloc.trajectory import read_tum
-from tests.helpers import read_rrd_poses, train_tiny_run
+from tests.helpers import read_rrd_poses, run_hydra_app, train_tiny_run
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -308,16 +308,18 @@ def test_same_seed_same_run_other_seed_other_run(tiny_root, tmp_path):
 
 
 @pytest.mark.parametrize("mode", ["train", "evaluate"])
-def test_bad_input_is_one_line_and_exit_status_2(tmp_path, mode):
+def test_bad_input_is_one_line_and_exit_status_2(tmp_path, mode, capsys):
+    import importlib
+
     missing = tmp_path / "no_such_root"
     extra = [] if mode == "train" else [f"ckpt_path={tmp_path / 'absent.ckpt'}"]
-    done = subprocess.run(
-        [sys.executable, "-m", f"robustloc.training.{mode}", f"data_root={missing}", *TINY,
-         *SHORT, f"run_dir={tmp_path / 'run'}", *extra],
-        capture_output=True, text=True, timeout=600, env={**os.environ, "HYDRA_FULL_ERROR": "0"})
-    assert done.returncode == 2, done.stderr[-2000:]
-    assert "Traceback" not in done.stderr
-    [line] = [x for x in done.stderr.splitlines() if "error:" in x]
+    status = run_hydra_app(importlib.import_module(f"robustloc.training.{mode}").main,
+                           f"data_root={missing}", *TINY, *SHORT, f"run_dir={tmp_path / 'run'}",
+                           *extra)
+    err = capsys.readouterr().err
+    assert status == 2, err[-2000:]
+    assert "Traceback" not in err
+    [line] = [x for x in err.splitlines() if "error:" in x]
     assert line.startswith(f"robustloc-{'train' if mode == 'train' else 'eval'}: error: ")
     assert str(missing) in line or "absent.ckpt" in line
 

@@ -4,8 +4,6 @@ the walk), a round trip of the line format, known poses, splits, errors, the com
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -157,18 +155,19 @@ def test_a_sequence_in_both_splits_is_refused(raw_root, tmp_path):
     _fails(raw_root, tmp_path, r"dataset_test\.txt:7: seq1 is also in dataset_train\.txt")
 
 
-def test_command_line_raw_and_root(raw_root, tmp_path):
+def test_command_line_raw_and_root(raw_root, tmp_path, capsys):
+    from robustloc.data.prepare.command import main
+
     out = tmp_path / "prepared"
-    cmd = [sys.executable, "-m", "robustloc.data.prepare", "cambridge", "--raw", str(raw_root),
-           "--root", str(out), "--image-size", "9", "--workers", "2", "--no-progress"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
+    args = ["cambridge", "--raw", str(raw_root), "--root", str(out), "--image-size", "9",
+            "--workers", "2", "--no-progress"]
+    assert main(args) == 0
     meta = json.loads((out / "cambridge_KingsCollege" / "seq2" / "meta.json").read_text())
     assert meta["source"] == "cambridge" and meta["split"] == "test"
-    bad = subprocess.run([*cmd[:8], "--scenes", "Nowhere"], capture_output=True, text=True,
-                         timeout=120)
-    err = bad.stderr.strip()
-    assert bad.returncode == 2 and len(err.splitlines()) == 1 and "Nowhere" in err
+    capsys.readouterr()
+    assert main([*args[:5], "--scenes", "Nowhere"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Nowhere" in err
 
 
 # Five lines of the dataset itself (ShopFacade/dataset_test.txt, seq1 frames 1, 10, 20, 30, 36):

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -114,15 +112,16 @@ def test_zipped_sequence_asks_for_unzipping(raw_root, tmp_path):
         prepare_sevenscenes(raw_root, tmp_path / "out", image_size=16, progress=False)
 
 
-def test_command_line_raw_and_root(raw_root, tmp_path):
+def test_command_line_raw_and_root(raw_root, tmp_path, capsys):
+    from robustloc.data.prepare.command import main
+
     out = tmp_path / "prepared"
-    cmd = [sys.executable, "-m", "robustloc.data.prepare", "7scenes", "--raw", str(raw_root),
-           "--root", str(out), "--image-size", "16", "--workers", "1", "--no-progress"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
+    args = ["7scenes", "--raw", str(raw_root), "--root", str(out), "--image-size", "16",
+            "--workers", "1", "--no-progress"]
+    assert main(args) == 0
     meta = json.loads((out / "7scenes_chess" / "seq-03" / "meta.json").read_text())
     assert meta["source"] == "7scenes" and meta["split"] == "train"
-    bad = subprocess.run([*cmd[:8], "--scenes", "nowhere"], capture_output=True,
-                         text=True, timeout=120)
-    err = bad.stderr.strip()
-    assert bad.returncode == 2 and len(err.splitlines()) == 1 and "nowhere" in err
+    capsys.readouterr()
+    assert main([*args[:5], "--scenes", "nowhere"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nowhere" in err
