@@ -15,8 +15,10 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c requirements.lock -e '.[test,viz]'
 	touch $(STAMP)
 
+# The fast suite, one pytest-xdist worker per core (TEST_WORKERS=0: one process, no workers).
+TEST_WORKERS ?= auto
 test: install
-	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "not slow" -n $(TEST_WORKERS) --dist worksteal $(PYTEST_ARGS)
 
 # The long end-to-end checks alone (subprocess multiruns, DDP, the demo, the installed wheel).
 test-slow: install

@@ -47,24 +47,6 @@ def test_corpus_towns_share_no_layout_with_a_builtin_scene(monkeypatch):
         check_disjoint(spec)
 
 
-def test_corpus_files_hold_frames_and_labels(tmp_path):
-    spec = CorpusSpec(towns=2, frames=3, image_size=32)
-    folder = render_corpus(tmp_path, spec)
-    assert folder.name == f"corpus-{spec.digest()}"
-    data = load_corpus(tmp_path, spec)
-    assert data["train"]["images"].shape == (3, 32, 43, 3)
-    assert data["held_out"]["labels"].shape == (3, 32, 43)
-    assert set(np.unique(data["train"]["labels"])) <= set(LABELS.values()) | {255}
-    # Rendering again reuses the files (cached, resumable town by town).
-    stamp = (folder / "town-0.npz").stat().st_mtime_ns
-    render_corpus(tmp_path, spec)
-    assert (folder / "town-0.npz").stat().st_mtime_ns == stamp
-
-
-def _weights(path):
-    return torch.load(path, map_location="cpu", weights_only=True)
-
-
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory):
     """TINY's corpus, rendered once for the module (rendering is most of a tiny pretraining)."""
@@ -77,6 +59,24 @@ def pretrained(tmp_path_factory, corpus, one_thread):
     weights the same-seed test compares bit for bit), shared by the tests that only read it."""
     return pt.pretrain(tmp_path_factory.mktemp("pretrained"), TINY, corpus, progress=False,
                        log=lambda m: None)
+
+
+def test_corpus_files_hold_frames_and_labels(corpus):
+    spec = TINY.corpus()
+    folder = render_corpus(corpus, spec)
+    assert folder.name == f"corpus-{spec.digest()}"
+    data = load_corpus(corpus, spec)
+    assert data["train"]["images"].shape == (4, 32, 43, 3)
+    assert data["held_out"]["labels"].shape == (4, 32, 43)
+    assert set(np.unique(data["train"]["labels"])) <= set(LABELS.values()) | {255}
+    # Rendering again reuses the files (cached, resumable town by town).
+    stamp = (folder / "town-0.npz").stat().st_mtime_ns
+    render_corpus(corpus, spec)
+    assert (folder / "town-0.npz").stat().st_mtime_ns == stamp
+
+
+def _weights(path):
+    return torch.load(path, map_location="cpu", weights_only=True)
 
 
 def test_same_seed_same_weights_and_an_interrupted_run_resumes_to_them(tmp_path, monkeypatch,

@@ -46,6 +46,7 @@ def _chromium() -> str:
     return path
 
 
+@pytest.mark.slow  # a browser start-up and page load, end to end
 def test_report_page_in_headless_chromium(report_run, tmp_path):
     sync_api = pytest.importorskip("playwright.sync_api", reason="playwright not installed")
     run_dir, results = report_run

@@ -73,7 +73,7 @@ def test_fast_dev_run_compose_api_writes_results(tiny_root, tmp_path):
 
 
 def test_a_run_ends_with_its_table_beside_the_mean_pose_baseline(tiny_root, tmp_path, capsys):
-    run(_cfg(tiny_root, tmp_path, *SHORT, "logger=csv"))
+    run(_cfg(tiny_root, tmp_path, *SHORT, "logger=csv", "figures=true"))
     res = _results(tmp_path)
     out = capsys.readouterr().out
     summary = out[out.index("Test errors"):].splitlines()
@@ -241,10 +241,11 @@ def test_launcher_configs_compose(tiny_root, tmp_path):
     assert cfg.hydra.launcher.gpus_per_node == 1
 
 
+@pytest.mark.slow  # three real loggers, wandb's service process among them
 def test_loggers_receive_the_trajectory_plot(tiny_root, tmp_path, monkeypatch):
     monkeypatch.delenv("WANDB_MODE", raising=False)
     monkeypatch.setenv("WANDB_SILENT", "true")
-    run(_cfg(tiny_root, tmp_path, *SHORT, "logger=[csv,tensorboard,wandb]"))
+    run(_cfg(tiny_root, tmp_path, *SHORT, "logger=[csv,tensorboard,wandb]", "figures=true"))
     assert _results(tmp_path)["status"] == "ok"
     assert (tmp_path / "trajectories" / "trajectories.png").is_file()
     assert (tmp_path / "csv" / "metrics.csv").is_file()
@@ -322,6 +323,18 @@ def test_bad_input_is_one_line_and_exit_status_2(tmp_path, mode, capsys):
     [line] = [x for x in err.splitlines() if "error:" in x]
     assert line.startswith(f"robustloc-{'train' if mode == 'train' else 'eval'}: error: ")
     assert str(missing) in line or "absent.ckpt" in line
+
+
+def test_figures_false_writes_the_numbers_only(tiny_run):
+    """debug=test sets figures=false: the TUM trajectories, the per-frame errors and
+    results.json, no plot, curves or page (test_a_run_ends_with_its_table_beside_the_mean_pose_
+    baseline draws them)."""
+    assert OmegaConf.load(tiny_run / ".hydra" / "config.yaml").figures is False
+    assert sorted(p.name for p in (tiny_run / "trajectories").iterdir()) == [
+        f"{name}.{kind}" for name in ("test_a", "test_b")
+        for kind in ("errors.csv", "gt.tum", "pred.tum")]
+    assert not (tiny_run / "report.html").exists()
+    assert (tiny_run / "results.json").is_file()
 
 
 def test_extra_tests_score_the_best_checkpoint_on_each_set(tiny_root, tmp_path):

@@ -44,6 +44,10 @@ test: true
 # train and eval: also test on these sets, name -> data keys to replace (the same test
 # traversals perturbed: {hard: {scene: robotcar_loop_hard}}); results.json's extra_tests.
 extra_tests: null
+# train and eval: beside the test's TUM trajectories and results.json, draw the trajectory plot,
+# the cumulative error curves and the run's report page (false: the numbers only, e.g. for large
+# sweeps; robustloc-report draws the page later).
+figures: true
 # train and eval: also write the test trajectories, frames and per-frame errors as a rerun
 # recording to this .rrd file (rerun=out.rrd; needs pip install 'robustloc[viz]').
 rerun: null
@@ -92,6 +96,7 @@ module:
   scheduler_interval: epoch
   monitor: ${monitor}
   trajectory_dir: ${run_dir}/trajectories
+  figures: ${figures}
   thresholds: ${thresholds.pairs}
   # Fine-tuning a pretrained trunk: freeze stages 0..k of it (0 = the stem; -1 = none) and/or
   # every BatchNorm's running statistics (the trunk group sets both).

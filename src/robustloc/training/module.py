@@ -72,6 +72,8 @@ class RobustLocModule(pl.LightningModule):
         trajectory_dir: where ``test`` writes the TUM trajectories, the plot and the
             cumulative error curves (``cumulative_errors.png`` / ``.csv``, a line per
             sequence); default ``<trainer.log_dir>/trajectories``.
+        figures: draw the trajectory plot and the cumulative error curves at test time
+            (false: the TUM trajectories only).
         shared_trunk: in validation, test and predict, run each frame through the network's
             per-frame trunk once although it appears in up to N windows
             (:class:`~robustloc.inference.SharedTrunk`; same outputs to float32 rounding).
@@ -99,6 +101,7 @@ class RobustLocModule(pl.LightningModule):
         scheduler_interval: str = "epoch",
         monitor: str | None = "val/t_median",
         trajectory_dir: str | None = None,
+        figures: bool = True,
         shared_trunk: bool = True,
         thresholds: list[tuple[float, float]] | None = None,
         frozen_stages: int = -1,
@@ -125,6 +128,7 @@ class RobustLocModule(pl.LightningModule):
         self.scheduler_interval = scheduler_interval
         self.monitor = monitor
         self.trajectory_dir = trajectory_dir
+        self.figures = figures
         self.shared = SharedTrunk() if shared_trunk and has_split(model) else None
         self.stats: PoseStats | None = None
         self.thresholds = [tuple(p) for p in (thresholds if thresholds is not None
@@ -368,6 +372,8 @@ class RobustLocModule(pl.LightningModule):
                                                    or self.trainer.default_root_dir)
                        / "trajectories")
         self.written = write_trajectories(out_dir, per_sequence)
+        if not self.figures:
+            return
         png = plot_trajectories({n: (r["gt_t"], r["pred_t"]) for n, r in per_sequence.items()},
                                 out_dir / "trajectories.png", title="test trajectories")
         self.written.append(png)

@@ -507,7 +507,8 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], mode: 
         if rank_zero_only.rank == 0 and write:
             _write_results(run_dir, results)
     if results["status"] == "ok" and rank_zero_only.rank == 0:
-        _write_report(run_dir)
+        if cfg.get("figures", True):
+            _write_report(run_dir)
         name = str(cfg.model.get("_target_", "model")).rsplit(".", 1)[-1]
         print("\n" + format_run_summary(results, name), flush=True)
     if not cfg.get("monitor"):  # no validation split: nothing for a sweeper to compare

@@ -234,20 +234,25 @@ def _prepare_command(root: Path, trajectory: Path, size: int) -> list[str]:
             "--workers", "0", "--no-progress"]
 
 
-def test_a_concurrent_writer_is_refused_with_one_line(tmp_path, trajectory_file):
+def test_a_concurrent_writer_is_refused_with_one_line(tmp_path, trajectory_file, capsys):
+    from robustloc.data.prepare.command import main
+
     scene_dir = tmp_path / "custom"
     scene_dir.mkdir()
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
     with FileLock(scene_dir / ".prepare.lock", timeout=0):
-        done = subprocess.run(_prepare_command(tmp_path, trajectory_file, 32), env=env,
-                              capture_output=True, text=True, timeout=300)
-    assert done.returncode == 2
-    assert done.stderr.strip().splitlines() == [
+        assert main(_prepare_command(tmp_path, trajectory_file, 32)[3:]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
         f"robustloc-prepare synthetic: error: {scene_dir}: another robustloc-prepare is "
         f"writing this scene (it holds {scene_dir / '.prepare.lock'}); wait for it to finish"]
     assert not (scene_dir / "2014-06-24-10-00-00").exists()
-    # Two runs with other settings at once: one writes the scene, the other is refused
-    # (by the lock, or by the finished sequence of other settings), and the scene is whole.
+
+
+@pytest.mark.slow
+def test_two_writers_at_once_leave_one_whole_scene(tmp_path, trajectory_file):
+    """Two runs with other settings at once, as two processes: one writes the scene, the other
+    is refused (by the lock, or by the finished sequence of other settings)."""
+    scene_dir = tmp_path / "custom"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
     procs = [subprocess.Popen(_prepare_command(tmp_path, trajectory_file, size), env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for size in (32, 40)]

@@ -6,6 +6,9 @@
 defaults:
   - override /progress_bar: none
 
+# The numbers only: the tests of the plot, the curves and the report page set figures=true.
+figures: false
+
 model:
   backbone: resnet18
 

@@ -25,6 +25,7 @@ files.
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import hashlib
 import io
 import json
@@ -121,15 +122,19 @@ def layout_fingerprint(town: Town) -> str:
     return digest.hexdigest()
 
 
+@functools.cache
+def _builtin_fingerprint(scene: str, seed: int) -> str:
+    # A built-in scene's plan is a function of its name and seed alone; planning one takes
+    # about a second, and every pretraining checks its corpus against all of them.
+    return layout_fingerprint(plan_scene(scene, seed, procedural=True).town)
+
+
 def check_disjoint(spec: CorpusSpec, world_seeds: Iterable[int] = (0,),
                    scenes: Iterable[str] = tuple(SPLITS)) -> None:  # fmt: skip
     """Raise ``ValueError`` if any corpus town has the layout of a built-in scene at any of
     ``world_seeds`` (``synth_robotcar`` procedurally: the real trajectories are RobotCar's)."""
-    builtin = {}
-    for seed in world_seeds:
-        for scene in scenes:
-            plan = plan_scene(scene, seed, procedural=True)
-            builtin[layout_fingerprint(plan.town)] = f"{scene} (seed {seed})"
+    builtin = {_builtin_fingerprint(scene, seed): f"{scene} (seed {seed})"
+               for seed in world_seeds for scene in scenes}
     for k in range(spec.towns):
         fp = layout_fingerprint(corpus_town(spec, k).town)
         if fp in builtin:
