@@ -360,7 +360,7 @@ def test_the_seed_reaches_the_trainer_same_seed_same_weights_bit_for_bit(tiny_ro
     trained weights, and repeating a seed repeats them exactly (at one thread count: another
     count sums in another order)."""
     def weights(name: str, seed: int) -> dict[str, torch.Tensor]:
-        run_dir = train_tiny_run(tiny_root, tmp_path / name, f"seed={seed}")
+        run_dir = train_tiny_run(tiny_root, tmp_path / name, f"seed={seed}", "test=false")
         best = json.loads((run_dir / "results.json").read_text())["best_ckpt"]
         return torch.load(best, map_location="cpu", weights_only=False)["state_dict"]
 
