@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import sys
 from collections.abc import Callable
@@ -118,50 +119,68 @@ def train_tiny_run(root: Path, run_dir: Path, *overrides: str) -> Path:
     return run_dir
 
 
-def run_hydra_app(main: Callable[[], object], *args: str) -> int:
-    """A ``@hydra.main`` app run in this process as its console script runs it (``sys.argv`` =
-    ``args``, ``HYDRA_FULL_ERROR=0``): its exit status (the ``SystemExit`` code, 0 on return;
-    a message given to ``SystemExit`` goes to stderr with status 1, as the interpreter does).
+def run_hydra_app(main: Callable[[], object], *args: str, cwd: Path,
+                  name: str = "robustloc-train") -> int:
+    """A ``@hydra.main`` app run in this process as its console script ``name`` runs it from
+    the folder ``cwd`` (``sys.argv`` = ``args``, ``HYDRA_FULL_ERROR=0``): its exit status, as
+    ``sys.exit(main())`` gives it (an int as it is, ``None`` 0, anything else printed to stderr
+    with status 1; the same for a ``SystemExit``'s code).
 
     A Hydra job configures process-wide state that a console script's process would take with
     it when it ends: the logging handlers (a file handler on the run folder's log), environment
-    variables (Lightning's seed), torch's thread count and the global Hydra instance. All of it
-    is put back, so that the next test starts as this one did."""
+    variables (Lightning's seed), torch's thread count and deterministic mode, the working
+    folder and the global Hydra instance. All of it is put back, so that the next test starts
+    as this one did."""
     import logging
 
     from hydra.core.global_hydra import GlobalHydra
 
     manager = logging.Logger.manager
-    loggers = {name: (lg.level, list(lg.handlers), lg.propagate, lg.disabled)
-               for name, lg in [("", logging.getLogger()), *manager.loggerDict.items()]
+    loggers = {key: (lg.level, list(lg.handlers), lg.propagate, lg.disabled)
+               for key, lg in [("", logging.getLogger()), *manager.loggerDict.items()]
                if isinstance(lg, logging.Logger)}
-    environ, argv, threads = dict(os.environ), sys.argv, torch.get_num_threads()
+    environ, argv, here = dict(os.environ), sys.argv, os.getcwd()
+    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     os.environ["HYDRA_FULL_ERROR"] = "0"
-    sys.argv = ["robustloc-app", *args]
+    sys.argv = [name, *args]
+    os.chdir(cwd)
     try:
-        main()
-        status = 0
+        code = main()
     except SystemExit as done:
-        if isinstance(done.code, str):
-            print(done.code, file=sys.stderr)  # what the interpreter prints as it exits
-        status = done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
+        code = done.code
     finally:
         sys.argv = argv
-        os.environ.clear()
-        os.environ.update(environ)
+        os.chdir(here)
+        for key in set(os.environ) - set(environ):
+            del os.environ[key]
+        os.environ.update({k: v for k, v in environ.items() if os.environ.get(k) != v})
         torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(deterministic)
         GlobalHydra.instance().clear()
-        for name, lg in [("", logging.getLogger()), *manager.loggerDict.items()]:
+        for key, lg in [("", logging.getLogger()), *manager.loggerDict.items()]:
             if not isinstance(lg, logging.Logger):
                 continue
-            level, handlers, propagate, disabled = loggers.get(name, (logging.NOTSET, [], True,
-                                                                     False))
+            level, handlers, propagate, disabled = loggers.get(key, (logging.NOTSET, [], True,
+                                                                    False))
             for handler in set(lg.handlers) - set(handlers):
                 handler.close()
             lg.setLevel(level)
             lg.handlers[:] = handlers
             lg.propagate, lg.disabled = propagate, disabled
-    return status
+    if code is None or isinstance(code, int):
+        return code or 0
+    print(code, file=sys.stderr)  # what the interpreter prints as it exits
+    return 1
+
+
+def stderr_lines(capfd, caplog, level: int = logging.WARNING) -> list[str]:
+    """What a console script's process would have shown on stderr, from an in-process call:
+    the captured file-descriptor output and the log records at ``level`` or above (pytest's
+    log capture takes records that the process's root handler would have printed)."""
+    err = capfd.readouterr().err.splitlines()
+    logged = [r.getMessage() for r in caplog.records if r.levelno >= level]
+    caplog.clear()
+    return err + logged
 
 
 REPORT_SEQUENCES = ("test_a", "test_b")

@@ -59,21 +59,23 @@ def _convert(*args: str) -> int:
     return _status(lambda: main(list(args)))
 
 
-def _hydra(module: str, monkeypatch, *args: str) -> int:
-    """A Hydra app in this process (:func:`tests.helpers.run_hydra_app`): its exit status."""
+def _hydra(module: str, name: str, run_dir: Path, *args: str) -> int:
+    """A Hydra app in this process (:func:`tests.helpers.run_hydra_app`) from the run folder's
+    parent: its exit status."""
     import importlib
 
-    return run_hydra_app(importlib.import_module(module).main, *args)
+    return run_hydra_app(importlib.import_module(module).main, *args, cwd=run_dir.parent,
+                         name=name)
 
 
-def _train(monkeypatch, root: Path, run_dir: Path, *args: str) -> int:
-    return _hydra("robustloc.training.train", monkeypatch, f"data_root={root}", *TINY,
-                  f"run_dir={run_dir}", f"hydra.run.dir={run_dir}", *args)
+def _train(root: Path, run_dir: Path, *args: str) -> int:
+    return _hydra("robustloc.training.train", "robustloc-train", run_dir, f"data_root={root}",
+                  *TINY, f"run_dir={run_dir}", f"hydra.run.dir={run_dir}", *args)
 
 
-def _eval(monkeypatch, root: Path, run_dir: Path, *args: str) -> int:
-    return _hydra("robustloc.training.evaluate", monkeypatch, f"data_root={root}", *TINY,
-                  f"run_dir={run_dir}", f"hydra.run.dir={run_dir}", *args)
+def _eval(root: Path, run_dir: Path, *args: str) -> int:
+    return _hydra("robustloc.training.evaluate", "robustloc-eval", run_dir, f"data_root={root}",
+                  *TINY, f"run_dir={run_dir}", f"hydra.run.dir={run_dir}", *args)
 
 
 def _poses_file(root: Path) -> Path:
@@ -120,120 +122,120 @@ def _mixed_sizes(root: Path) -> None:
         Image.fromarray(np.zeros((40, 32, 3), dtype=np.uint8)).save(image)
 
 
-# (name, setup(tmp, data) -> None or extra args, run(tmp, data, monkeypatch, extra) -> status,
+# (name, setup(tmp, data) -> None or extra args, run(tmp, data, extra) -> status,
 #  what the one error line must contain)
 CASES: list[tuple[str, Callable, Callable, str]] = [
     # robustloc-prepare
     ("prepare: raw RobotCar folder missing", lambda t, d: None,
-     lambda t, d, m, x: _prepare("robotcar", str(t / "nowhere"), "--root", str(t / "out"),
+     lambda t, d, x: _prepare("robotcar", str(t / "nowhere"), "--root", str(t / "out"),
                                  "--scene", "s", "--no-progress"), "nowhere"),
     ("prepare: binary stereo.timestamps", lambda t, d: _raw_robotcar(t, b"\x89PNG\x00\xff\xfe"),
-     lambda t, d, m, x: _prepare("robotcar", str(x), "--root", str(t / "out"), "--scene", "s",
+     lambda t, d, x: _prepare("robotcar", str(x), "--root", str(t / "out"), "--scene", "s",
                                  "--no-progress"), "stereo.timestamps:1"),
     ("prepare: malformed stereo.timestamps line",
      lambda t, d: _raw_robotcar(t, b"1403774036000000 1\nnot a line\n"),
-     lambda t, d, m, x: _prepare("robotcar", str(x), "--root", str(t / "out"), "--scene", "s",
+     lambda t, d, x: _prepare("robotcar", str(x), "--root", str(t / "out"), "--scene", "s",
                                  "--no-progress"), "stereo.timestamps:2"),
     ("prepare: raw 4Seasons folder missing", lambda t, d: None,
-     lambda t, d, m, x: _prepare("4seasons", str(t / "no4s"), "--root", str(t / "out"),
+     lambda t, d, x: _prepare("4seasons", str(t / "no4s"), "--root", str(t / "out"),
                                  "--scene", "s", "--no-progress"), "no4s"),
     ("prepare: perturb severity out of range", lambda t, d: None,
-     lambda t, d, m, x: _prepare("perturb", "--root", str(d), "--scene", "synth_loop",
+     lambda t, d, x: _prepare("perturb", "--root", str(d), "--scene", "synth_loop",
                                  "--sequences", "test_a", "--severity", "9"), "9"),
     ("prepare: perturb of a scene that is not there", lambda t, d: None,
-     lambda t, d, m, x: _prepare("perturb", "--root", str(d), "--scene", "no_scene",
+     lambda t, d, x: _prepare("perturb", "--root", str(d), "--scene", "no_scene",
                                  "--sequences", "test_a", "--no-progress"), "no_scene"),
     ("prepare: unknown synthetic scene", lambda t, d: None,
-     lambda t, d, m, x: _prepare("synthetic", "--root", str(t / "out"), "--scene", "atlantis"),
+     lambda t, d, x: _prepare("synthetic", "--root", str(t / "out"), "--scene", "atlantis"),
      "atlantis"),
     ("prepare: synthetic trajectory file missing", lambda t, d: None,
-     lambda t, d, m, x: _prepare("synthetic", "--root", str(t / "out"), "--scene", "mine",
+     lambda t, d, x: _prepare("synthetic", "--root", str(t / "out"), "--scene", "mine",
                                  "--trajectory", str(t / "none_tR.txt")), "none_tR.txt"),
     ("prepare: reference images without their folder", lambda t, d: None,
-     lambda t, d, m, x: _prepare("reference", str(t), str(t / "noposes"), "--root",
+     lambda t, d, x: _prepare("reference", str(t), str(t / "noposes"), "--root",
                                  str(t / "out"), "--scene", "s", "--no-progress"),
      "stereo/centre_128"),
     ("prepare: negative image size", lambda t, d: None,
-     lambda t, d, m, x: _prepare("robotcar", str(t), "--image-size", "abc", "--scene", "s"),
+     lambda t, d, x: _prepare("robotcar", str(t), "--image-size", "abc", "--scene", "s"),
      "abc"),
     # robustloc-tables
     ("tables: sweeps folder missing", lambda t, d: None,
-     lambda t, d, m, x: _tables("--sweeps", str(t / "nosweeps"), "--out", str(t / "tables")),
+     lambda t, d, x: _tables("--sweeps", str(t / "nosweeps"), "--out", str(t / "tables")),
      "nosweeps"),
     ("tables: --out is a file", lambda t, d: (t / "file.txt").write_text("keep me\n"),
-     lambda t, d, m, x: _tables("--sweeps", str(t), "--out", str(t / "file.txt")), "file.txt"),
+     lambda t, d, x: _tables("--sweeps", str(t), "--out", str(t / "file.txt")), "file.txt"),
     ("tables: unknown scale", lambda t, d: None,
-     lambda t, d, m, x: _tables("--sweeps", str(t), "--out", str(t / "o"), "--scale", "huge"),
+     lambda t, d, x: _tables("--sweeps", str(t), "--out", str(t / "o"), "--scale", "huge"),
      "huge"),
     # robustloc-stream
     ("stream: checkpoint missing", lambda t, d: None,
-     lambda t, d, m, x: _stream("--checkpoint", str(t / "absent.ckpt"), "--input", str(d),
+     lambda t, d, x: _stream("--checkpoint", str(t / "absent.ckpt"), "--input", str(d),
                                 "--out", str(t / "o.tum")), "absent.ckpt"),
     ("stream: zero-byte checkpoint", lambda t, d: _zero(t),
-     lambda t, d, m, x: _stream("--checkpoint", str(x), "--config", str(_yaml(t)), "--input",
+     lambda t, d, x: _stream("--checkpoint", str(x), "--config", str(_yaml(t)), "--input",
                                 str(d), "--out", str(t / "o.tum")), "zero.ckpt"),
     ("stream: truncated checkpoint", lambda t, d: _truncated(t / "half.ckpt"),
-     lambda t, d, m, x: _stream("--checkpoint", str(x), "--config", str(_yaml(t)), "--input",
+     lambda t, d, x: _stream("--checkpoint", str(x), "--config", str(_yaml(t)), "--input",
                                 str(d), "--out", str(t / "o.tum")), "half.ckpt"),
     ("stream: zero frames per window", lambda t, d: None,
-     lambda t, d, m, x: _stream("--checkpoint", "c.ckpt", "--input", str(d), "--out", "o",
+     lambda t, d, x: _stream("--checkpoint", "c.ckpt", "--input", str(d), "--out", "o",
                                 "--n-frames", "0"), "0"),
     ("stream: image size 0", lambda t, d: None,
-     lambda t, d, m, x: _stream("--checkpoint", "c.ckpt", "--input", str(d), "--out", "o",
+     lambda t, d, x: _stream("--checkpoint", "c.ckpt", "--input", str(d), "--out", "o",
                                 "--image-size", "0"), "0"),
     ("stream: config is not YAML", lambda t, d: _bad_yaml(t),
-     lambda t, d, m, x: _stream("--checkpoint", str(_checkpoint(t / "c.ckpt")), "--config",
+     lambda t, d, x: _stream("--checkpoint", str(_checkpoint(t / "c.ckpt")), "--config",
                                 str(x), "--input", str(d), "--out", str(t / "o.tum")),
      "bad.yaml"),
     # robustloc-train
     ("train: data root missing", lambda t, d: None,
-     lambda t, d, m, x: _train(m, t / "noroot", t / "run"), "noroot"),
+     lambda t, d, x: _train(t / "noroot", t / "run"), "noroot"),
     ("train: rotation not orthonormal",
      lambda t, d: _edit_row(_poses_file(d), 3, _stretch),
-     lambda t, d, m, x: _train(m, d, t / "run"), "poses.txt: row 4"),
+     lambda t, d, x: _train(d, t / "run"), "poses.txt: row 4"),
     ("train: poses.txt row with a missing number",
      lambda t, d: _edit_row(_poses_file(d), 2, lambda v: v[:-1]),
-     lambda t, d, m, x: _train(m, d, t / "run"), "poses.txt:3"),
+     lambda t, d, x: _train(d, t / "run"), "poses.txt:3"),
     ("train: poses.txt with a word for a number",
      lambda t, d: _edit_row(_poses_file(d), 1, lambda v: [*v[:5], "north", *v[6:]]),
-     lambda t, d, m, x: _train(m, d, t / "run"), "poses.txt:2"),
+     lambda t, d, x: _train(d, t / "run"), "poses.txt:2"),
     ("train: zero frames per window", lambda t, d: None,
-     lambda t, d, m, x: _train(m, d, t / "run", "data.n_frames=0"), "data.n_frames"),
+     lambda t, d, x: _train(d, t / "run", "data.n_frames=0"), "data.n_frames"),
     ("train: image size 0", lambda t, d: None,
-     lambda t, d, m, x: _train(m, d, t / "run", "data.image_size=0"), "data.image_size"),
+     lambda t, d, x: _train(d, t / "run", "data.image_size=0"), "data.image_size"),
     ("train: grid graph at 32 px", lambda t, d: None,
-     lambda t, d, m, x: _train(m, d, t / "run", "graph=grid"), "data.image_size"),
+     lambda t, d, x: _train(d, t / "run", "graph=grid"), "data.image_size"),
     ("train: a single-frame baseline at 8 px", lambda t, d: None,
-     lambda t, d, m, x: _train(m, d, t / "run", "model=geoposenet", "data.n_frames=1",
+     lambda t, d, x: _train(d, t / "run", "model=geoposenet", "data.n_frames=1",
                                "data.image_size=8"), "too small for PoseNet (at least 16 px"),
     ("train: images of mixed sizes", lambda t, d: _mixed_sizes(d),
-     lambda t, d, m, x: _train(m, d, t / "run", "data.frame_store=false"), "meta.json says"),
+     lambda t, d, x: _train(d, t / "run", "data.frame_store=false"), "meta.json says"),
     ("train: resume from a zero-byte checkpoint", lambda t, d: _zero(t),
-     lambda t, d, m, x: _train(m, d, t / "run", f"ckpt_path={x}"), "zero.ckpt"),
+     lambda t, d, x: _train(d, t / "run", f"ckpt_path={x}"), "zero.ckpt"),
     ("train: negative validation fraction", lambda t, d: None,
-     lambda t, d, m, x: _train(m, d, t / "run", "data.val_fraction=-0.5"), "data.val_fraction"),
+     lambda t, d, x: _train(d, t / "run", "data.val_fraction=-0.5"), "data.val_fraction"),
     # robustloc-eval
     ("eval: no checkpoint given", lambda t, d: None,
-     lambda t, d, m, x: _eval(m, d, t / "run"), "ckpt_path"),
+     lambda t, d, x: _eval(d, t / "run"), "ckpt_path"),
     ("eval: checkpoint missing", lambda t, d: None,
-     lambda t, d, m, x: _eval(m, d, t / "run", f"ckpt_path={t / 'gone.ckpt'}"), "gone.ckpt"),
+     lambda t, d, x: _eval(d, t / "run", f"ckpt_path={t / 'gone.ckpt'}"), "gone.ckpt"),
     ("eval: zero-byte checkpoint", lambda t, d: _zero(t),
-     lambda t, d, m, x: _eval(m, d, t / "run", f"ckpt_path={x}"), "zero.ckpt"),
+     lambda t, d, x: _eval(d, t / "run", f"ckpt_path={x}"), "zero.ckpt"),
     ("eval: truncated checkpoint", lambda t, d: _truncated(t / "half.ckpt"),
-     lambda t, d, m, x: _eval(m, d, t / "run", f"ckpt_path={x}"), "half.ckpt"),
+     lambda t, d, x: _eval(d, t / "run", f"ckpt_path={x}"), "half.ckpt"),
     # robustloc-convert
     ("convert: source file missing", lambda t, d: None,
-     lambda t, d, m, x: _convert("--from", "reference", str(t / "theirs.pth.tar"), "--out",
+     lambda t, d, x: _convert("--from", "reference", str(t / "theirs.pth.tar"), "--out",
                                  str(t / "m.ckpt")), "theirs.pth.tar"),
     ("convert: zero frames and a negative skip", lambda t, d: None,
-     lambda t, d, m, x: _convert("--from", "reference", str(t / "theirs.pth.tar"), "--out",
+     lambda t, d, x: _convert("--from", "reference", str(t / "theirs.pth.tar"), "--out",
                                  str(t / "m.ckpt"), "--n-frames", "0", "--skip", "-3"),
      "--n-frames"),
     ("convert: an even window", lambda t, d: None,
-     lambda t, d, m, x: _convert("--from", "reference", str(t / "theirs.pth.tar"), "--out",
+     lambda t, d, x: _convert("--from", "reference", str(t / "theirs.pth.tar"), "--out",
                                  str(t / "m.ckpt"), "--n-frames", "4"), "--n-frames 4"),
     ("convert: crop larger than the image", lambda t, d: None,
-     lambda t, d, m, x: _convert("--from", "reference", str(t / "theirs.pth.tar"), "--out",
+     lambda t, d, x: _convert("--from", "reference", str(t / "theirs.pth.tar"), "--out",
                                  str(t / "m.ckpt"), "--image-size", "64", "--crop-size", "128"),
      "--crop-size 128"),
 ]
@@ -267,16 +269,15 @@ def test_the_corpus_is_large_enough():
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
-def test_bad_input_fails_in_one_line_and_changes_nothing(case, tiny_root, tmp_path, monkeypatch,
-                                                        capsys):
+def test_bad_input_fails_in_one_line_and_changes_nothing(case, tiny_root, tmp_path, capfd):
     _, setup, command, named = case
     data = tmp_path / "data"
     shutil.copytree(tiny_root, data)
     extra = setup(tmp_path, data)
     before = _snapshot(tmp_path)
-    capsys.readouterr()
-    status = command(tmp_path, data, monkeypatch, extra)
-    err = capsys.readouterr().err
+    capfd.readouterr()
+    status = command(tmp_path, data, extra)
+    err = capfd.readouterr().err
     assert status != 0, err
     assert "Traceback" not in err
     # The message is one line, and that line names what is wrong.

@@ -21,6 +21,7 @@ from robustloc.inference.robustness import (
     model_outputs,
 )
 from robustloc.inference.robustness_cli import main
+from tests.helpers import stderr_lines
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -158,7 +159,7 @@ def test_bad_input_is_one_line_and_exit_status_2(tiny_run, tmp_path, capsys, arg
     assert message in err and len(err.strip().splitlines()) == 1
 
 
-def test_missing_checkpoint_from_the_console(tmp_path, capsys):
+def test_missing_checkpoint_from_the_console(tmp_path, capfd, caplog):
     assert main(["--checkpoint", str(tmp_path / "none.ckpt"), "--out", str(tmp_path)]) == 2
-    assert capsys.readouterr().err.strip() == (f"robustloc-robustness: {tmp_path / 'none.ckpt'}: "
-                                               "checkpoint not found")
+    assert stderr_lines(capfd, caplog) == [f"robustloc-robustness: {tmp_path / 'none.ckpt'}: "
+                                           "checkpoint not found"]

@@ -103,7 +103,7 @@ def test_signal_saves_last_ckpt_records_preempted_and_exits_non_zero(tiny_root, 
     assert f"robustloc: preempted by {stop.name} at step {step}" in out
 
 
-def test_unwritable_checkpoint_stops_at_once_with_one_line(tiny_root, tmp_path, capsys):
+def test_unwritable_checkpoint_stops_at_once_with_one_line(tiny_root, tmp_path, capfd):
     from robustloc.training.train import main
 
     # A file where the checkpoint folder should be: no write can succeed, even as root.
@@ -111,8 +111,8 @@ def test_unwritable_checkpoint_stops_at_once_with_one_line(tiny_root, tmp_path, 
     status = run_hydra_app(main, f"data_root={tiny_root}", *TINY, "trainer.max_steps=6",
                            "trainer.limit_val_batches=0",
                            "callbacks.last_checkpoint.every_n_train_steps=2",
-                           f"run_dir={tmp_path}")
-    err = capsys.readouterr().err
+                           f"run_dir={tmp_path}", cwd=tmp_path)
+    err = capfd.readouterr().err
     assert status == 1
     last_line = err.strip().splitlines()[-1]
     assert last_line.startswith(f"robustloc: {tmp_path / 'checkpoints' / 'last.ckpt'}: "

@@ -22,6 +22,7 @@ from robustloc.training.configs import CONFIG_DIR
 from robustloc.training.convert import main as convert_main
 from robustloc.training.run import run
 from tests.authors_network import authors_forward, authors_layout, random_authors_state
+from tests.helpers import stderr_lines
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -125,20 +126,20 @@ def test_eval_app_accepts_the_checkpoint(converted, tmp_path):
     assert set(results["test"]) >= {"t_mean", "t_median", "r_mean", "r_median"}
 
 
-def test_command_errors_are_one_line_naming_the_key(theirs, tmp_path, capsys):
+def test_command_errors_are_one_line_naming_the_key(theirs, tmp_path, capfd, caplog):
     source, state, _ = theirs
     broken = {k: v for k, v in state.items() if k != "gatt.norm_list.1.bias"}
     torch.save({"model_state_dict": broken}, tmp_path / "broken.pth.tar")
     assert convert_main(["--from", "reference", str(tmp_path / "broken.pth.tar"), "--out",
                          str(tmp_path / "a" / "model.ckpt")]) == 1
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "missing key 'gatt.norm_list.1.bias'" in err
+    [err] = stderr_lines(capfd, caplog)
+    assert "missing key 'gatt.norm_list.1.bias'" in err
     (tmp_path / "b").mkdir()
     (tmp_path / "b" / "config.yaml").write_text("mine: 1\n")
     assert convert_main(["--from", "reference", str(source), "--out",
                          str(tmp_path / "b" / "m.ckpt")]) == 1
-    assert "config.yaml: exists" in capsys.readouterr().err
+    assert "config.yaml: exists" in capfd.readouterr().err
     assert (tmp_path / "b" / "config.yaml").read_text() == "mine: 1\n"
     assert convert_main(["--from", "reference", str(tmp_path / "none.pth"), "--out",
                          str(tmp_path / "c" / "m.ckpt")]) == 1
-    assert "none.pth: checkpoint not found" in capsys.readouterr().err
+    assert "none.pth: checkpoint not found" in capfd.readouterr().err

@@ -140,16 +140,13 @@ def test_help_lists_every_option(capsys):
         assert done.value.code == 0
 
 
-def test_console_script_exits_0_after_a_run_and_non_zero_on_a_bad_argument(tiny_root, tmp_path,
-                                                                           capsys):
-    """The console script's entry point (the subprocess test of its exit status is
-    tests/test_commands.py's)."""
+def test_console_script_exits_0_after_a_run_and_non_zero_on_a_bad_argument(tiny_root, tmp_path):
+    """The console script's entry point: status 0 (an int, not the CLI object) after a fit, 2
+    for a bad argument."""
     from robustloc.training.cli import main as console
 
     config = _config(tiny_root, tmp_path / "run")
     assert console(["fit", "--config", str(config)]) == 0
-    out = capsys.readouterr()
-    assert "RobustLocCLI object" not in out.out + out.err
     with pytest.raises(SystemExit) as bad:
         console(["fit", "--config", str(config), "--trainer.max_epochs", "many"])
     assert bad.value.code == 2

@@ -48,17 +48,19 @@ def test_corpus_towns_share_no_layout_with_a_builtin_scene(monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def corpus(tmp_path_factory):
-    """TINY's corpus, rendered once for the module (rendering is most of a tiny pretraining)."""
-    return tmp_path_factory.mktemp("corpus")
+def pretrained(tmp_path_factory, one_thread):
+    """The trunk file of one TINY pretraining, its corpus rendered at the default place (the
+    output folder), at the tests' one thread (the weights the same-seed test compares bit for
+    bit); shared by the module's tests."""
+    return pt.pretrain(tmp_path_factory.mktemp("pretrained"), TINY, progress=False,
+                       log=lambda m: None)
 
 
 @pytest.fixture(scope="module")
-def pretrained(tmp_path_factory, corpus, one_thread):
-    """The trunk file of one TINY pretraining (at the tests' one thread, so that it is the
-    weights the same-seed test compares bit for bit), shared by the tests that only read it."""
-    return pt.pretrain(tmp_path_factory.mktemp("pretrained"), TINY, corpus, progress=False,
-                       log=lambda m: None)
+def corpus(pretrained):
+    """The root of TINY's corpus, rendered once for the module (rendering is most of a tiny
+    pretraining)."""
+    return pretrained.parent
 
 
 def test_corpus_files_hold_frames_and_labels(corpus):

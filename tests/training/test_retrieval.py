@@ -124,12 +124,13 @@ def test_console_writes_results_like_a_test_run_from_a_checkpoint(datamodule, ti
     assert oracle["test"]["t_mean"] <= res["test"]["t_mean"]
 
 
-def test_missing_checkpoint_fails_and_is_recorded(tiny_root, tmp_path, capsys):
+def test_missing_checkpoint_fails_and_is_recorded(tiny_root, tmp_path, capfd):
     from robustloc.training.retrieval import main
 
     status = run_hydra_app(main, f"data_root={tiny_root}", *DATA,
-                           f"run_dir={tmp_path / 'bad'}", f"ckpt_path={tmp_path / 'none.ckpt'}")
-    err = capsys.readouterr().err
+                           f"run_dir={tmp_path / 'bad'}", f"ckpt_path={tmp_path / 'none.ckpt'}",
+                           cwd=tmp_path, name="robustloc-retrieval")
+    err = capfd.readouterr().err
     assert status != 0
     assert "ckpt_path:" in err and "does not exist" in err
     res = json.loads((tmp_path / "bad" / "results.json").read_text())

@@ -7,6 +7,7 @@ import inspect
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -309,15 +310,16 @@ def test_same_seed_same_run_other_seed_other_run(tiny_root, tmp_path):
 
 
 @pytest.mark.parametrize("mode", ["train", "evaluate"])
-def test_bad_input_is_one_line_and_exit_status_2(tmp_path, mode, capsys):
+def test_bad_input_is_one_line_and_exit_status_2(tmp_path, mode, capfd):
     import importlib
 
     missing = tmp_path / "no_such_root"
     extra = [] if mode == "train" else [f"ckpt_path={tmp_path / 'absent.ckpt'}"]
     status = run_hydra_app(importlib.import_module(f"robustloc.training.{mode}").main,
                            f"data_root={missing}", *TINY, *SHORT, f"run_dir={tmp_path / 'run'}",
-                           *extra)
-    err = capsys.readouterr().err
+                           *extra, cwd=tmp_path,
+                           name="robustloc-train" if mode == "train" else "robustloc-eval")
+    err = capfd.readouterr().err
     assert status == 2, err[-2000:]
     assert "Traceback" not in err
     [line] = [x for x in err.splitlines() if "error:" in x]
@@ -325,7 +327,7 @@ def test_bad_input_is_one_line_and_exit_status_2(tmp_path, mode, capsys):
     assert str(missing) in line or "absent.ckpt" in line
 
 
-def test_figures_false_writes_the_numbers_only(tiny_run):
+def test_figures_false_writes_the_numbers_only(tiny_run, tmp_path):
     """debug=test sets figures=false: the TUM trajectories, the per-frame errors and
     results.json, no plot, curves or page (test_a_run_ends_with_its_table_beside_the_mean_pose_
     baseline draws them)."""
@@ -335,6 +337,13 @@ def test_figures_false_writes_the_numbers_only(tiny_run):
         for kind in ("errors.csv", "gt.tum", "pred.tum")]
     assert not (tiny_run / "report.html").exists()
     assert (tiny_run / "results.json").is_file()
+    # robustloc-report draws the page afterwards from the numbers alone.
+    from robustloc.training.report import write_run_report
+
+    copy = tmp_path / "run"
+    shutil.copytree(tiny_run, copy, ignore=shutil.ignore_patterns("*.ckpt"))
+    page = write_run_report(copy)
+    assert page == copy / "report.html" and "test_a" in page.read_text()
 
 
 def test_extra_tests_score_the_best_checkpoint_on_each_set(tiny_root, tmp_path):

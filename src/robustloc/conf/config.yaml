@@ -46,7 +46,7 @@ test: true
 extra_tests: null
 # train and eval: beside the test's TUM trajectories and results.json, draw the trajectory plot,
 # the cumulative error curves and the run's report page (false: the numbers only, e.g. for large
-# sweeps; robustloc-report draws the page later).
+# sweeps; robustloc-report draws the page later, without the plot and the curves).
 figures: true
 # train and eval: also write the test trajectories, frames and per-frame errors as a rerun
 # recording to this .rrd file (rerun=out.rrd; needs pip install 'robustloc[viz]').

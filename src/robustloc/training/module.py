@@ -72,8 +72,9 @@ class RobustLocModule(pl.LightningModule):
         trajectory_dir: where ``test`` writes the TUM trajectories, the plot and the
             cumulative error curves (``cumulative_errors.png`` / ``.csv``, a line per
             sequence); default ``<trainer.log_dir>/trajectories``.
-        figures: draw the trajectory plot and the cumulative error curves at test time
-            (false: the TUM trajectories only).
+        figures: draw the trajectory plot (also logged as an image) and the cumulative error
+            curves at test time (false: the TUM trajectories and the per-frame errors only;
+            the figures of an earlier test in the same folder are removed).
         shared_trunk: in validation, test and predict, run each frame through the network's
             per-frame trunk once although it appears in up to N windows
             (:class:`~robustloc.inference.SharedTrunk`; same outputs to float32 rounding).
@@ -373,6 +374,8 @@ class RobustLocModule(pl.LightningModule):
                        / "trajectories")
         self.written = write_trajectories(out_dir, per_sequence)
         if not self.figures:
+            for stale in ("trajectories.png", "cumulative_errors.png", "cumulative_errors.csv"):
+                (out_dir / stale).unlink(missing_ok=True)
             return
         png = plot_trajectories({n: (r["gt_t"], r["pred_t"]) for n, r in per_sequence.items()},
                                 out_dir / "trajectories.png", title="test trajectories")

@@ -66,7 +66,7 @@ from robustloc.training.checkpoint_io import CheckpointWriteError
 from robustloc.training.console import quiet_lightning_logs
 from robustloc.training.eval_config import with_checkpoint_config
 from robustloc.training.mean_pose import scene_mean_pose_errors
-from robustloc.training.report import write_run_report
+from robustloc.training.report import REPORT_NAME, write_run_report
 from robustloc.training.summary import format_run_summary
 
 __all__ = ["Built", "RunDirLockedError", "build", "hydra_run", "resume_command", "run"]
@@ -509,6 +509,8 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], mode: 
     if results["status"] == "ok" and rank_zero_only.rank == 0:
         if cfg.get("figures", True):
             _write_report(run_dir)
+        else:  # an earlier run's page in this folder would show other numbers
+            (run_dir / REPORT_NAME).unlink(missing_ok=True)
         name = str(cfg.model.get("_target_", "model")).rsplit(".", 1)[-1]
         print("\n" + format_run_summary(results, name), flush=True)
     if not cfg.get("monitor"):  # no validation split: nothing for a sweeper to compare

@@ -4,6 +4,7 @@ the walk), a round trip of the line format, known poses, splits, errors, the com
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from robustloc.data.prepare.cambridge import (
     prepare_cambridge,
     read_dataset_file,
 )
+from tests.helpers import stderr_lines
 
 HEADER = "Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z W P Q R]\n\n"
 # seq1 in the training file, seq2 in the test file; frame numbers with gaps, listed out of order.
@@ -155,7 +157,7 @@ def test_a_sequence_in_both_splits_is_refused(raw_root, tmp_path):
     _fails(raw_root, tmp_path, r"dataset_test\.txt:7: seq1 is also in dataset_train\.txt")
 
 
-def test_command_line_raw_and_root(raw_root, tmp_path, capsys):
+def test_command_line_raw_and_root(raw_root, tmp_path, capfd, caplog):
     from robustloc.data.prepare.command import main
 
     out = tmp_path / "prepared"
@@ -164,10 +166,12 @@ def test_command_line_raw_and_root(raw_root, tmp_path, capsys):
     assert main(args) == 0
     meta = json.loads((out / "cambridge_KingsCollege" / "seq2" / "meta.json").read_text())
     assert meta["source"] == "cambridge" and meta["split"] == "test"
-    capsys.readouterr()
+    capfd.readouterr()
+    caplog.clear()
     assert main([*args[:5], "--scenes", "Nowhere"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "Nowhere" in err
+    # robustloc-prepare logs INFO to stderr (logging.basicConfig): one line in all.
+    [err] = stderr_lines(capfd, caplog, logging.INFO)
+    assert "Nowhere" in err
 
 
 # Five lines of the dataset itself (ShopFacade/dataset_test.txt, seq1 frames 1, 10, 20, 30, 36):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from robustloc.data.layout import read_sequence
 from robustloc.data.prepare.sevenscenes import prepare_sevenscenes
+from tests.helpers import stderr_lines
 
 FRAMES = 4
 SPLITS = {"seq-01": "train", "seq-02": "test", "seq-03": "train"}
@@ -112,7 +114,7 @@ def test_zipped_sequence_asks_for_unzipping(raw_root, tmp_path):
         prepare_sevenscenes(raw_root, tmp_path / "out", image_size=16, progress=False)
 
 
-def test_command_line_raw_and_root(raw_root, tmp_path, capsys):
+def test_command_line_raw_and_root(raw_root, tmp_path, capfd, caplog):
     from robustloc.data.prepare.command import main
 
     out = tmp_path / "prepared"
@@ -121,7 +123,9 @@ def test_command_line_raw_and_root(raw_root, tmp_path, capsys):
     assert main(args) == 0
     meta = json.loads((out / "7scenes_chess" / "seq-03" / "meta.json").read_text())
     assert meta["source"] == "7scenes" and meta["split"] == "train"
-    capsys.readouterr()
+    capfd.readouterr()
+    caplog.clear()
     assert main([*args[:5], "--scenes", "nowhere"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "nowhere" in err
+    # robustloc-prepare logs INFO to stderr (logging.basicConfig): one line in all.
+    [err] = stderr_lines(capfd, caplog, logging.INFO)
+    assert "nowhere" in err

@@ -18,6 +18,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from robustloc.data.prepare.cambridge import prepare_cambridge
 from robustloc.data.prepare.fourseasons import prepare_fourseasons
@@ -29,6 +30,9 @@ from tests.data.prepare import test_cambridge, test_fourseasons, test_robotcar, 
 
 DIGESTS = Path(__file__).with_name("written_digests.json")
 TRAVERSAL = "2014-06-26-08-53-56"
+
+# The perturbed copy goes through torch; another thread count may round its pixels otherwise.
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _models(folder: Path) -> Path:

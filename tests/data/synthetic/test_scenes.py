@@ -5,6 +5,7 @@ DataModule with the Hydra data configs."""
 from __future__ import annotations
 
 import datetime as dt
+import logging
 import os
 import subprocess
 import sys
@@ -26,6 +27,7 @@ from robustloc.data.synthetic.camera import PinholeCamera
 from robustloc.data.synthetic.drives import CAMERA_HEIGHT, rotation_zyx
 from robustloc.data.synthetic.renderer import Renderer
 from robustloc.data.synthetic.traffic import points_to_own_box
+from tests.helpers import stderr_lines
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -234,14 +236,14 @@ def _prepare_command(root: Path, trajectory: Path, size: int) -> list[str]:
             "--workers", "0", "--no-progress"]
 
 
-def test_a_concurrent_writer_is_refused_with_one_line(tmp_path, trajectory_file, capsys):
+def test_a_concurrent_writer_is_refused_with_one_line(tmp_path, trajectory_file, capfd, caplog):
     from robustloc.data.prepare.command import main
 
     scene_dir = tmp_path / "custom"
     scene_dir.mkdir()
     with FileLock(scene_dir / ".prepare.lock", timeout=0):
         assert main(_prepare_command(tmp_path, trajectory_file, 32)[3:]) == 2
-    assert capsys.readouterr().err.strip().splitlines() == [
+    assert stderr_lines(capfd, caplog, logging.INFO) == [
         f"robustloc-prepare synthetic: error: {scene_dir}: another robustloc-prepare is "
         f"writing this scene (it holds {scene_dir / '.prepare.lock'}); wait for it to finish"]
     assert not (scene_dir / "2014-06-24-10-00-00").exists()

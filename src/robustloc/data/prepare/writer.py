@@ -81,16 +81,14 @@ def is_finished(seq_dir: str | os.PathLike) -> bool:
     return False
 
 
-def begin_sequence(seq_dir: str | os.PathLike, options: dict[str, Any]) -> bool:
-    """Prepare ``seq_dir`` for writing; False when the sequence is already complete.
+def begin_sequence(seq_dir: str | os.PathLike, options: dict[str, Any]) -> None:
+    """Prepare ``seq_dir``, an unfinished sequence, for writing.
 
     Removes leftovers of an interrupted run (temporary files, anything in ``images/`` that is
     not ``<timestamp>.png``) and records ``options``; resuming with different options is an
     error, since the images already written would not match.
     """
     seq_dir = Path(seq_dir)
-    if is_finished(seq_dir):
-        return False
     images = seq_dir / IMAGES_DIR
     images.mkdir(parents=True, exist_ok=True)
     for folder in (seq_dir, images):
@@ -113,7 +111,6 @@ def begin_sequence(seq_dir: str | os.PathLike, options: dict[str, Any]) -> bool:
                 f"remove {seq_dir} to start again"
             )
     atomic_write(record, json.dumps(wanted, indent=2, sort_keys=True) + "\n")
-    return True
 
 
 def finish_sequence(
