@@ -18,6 +18,11 @@ from robustloc.training.configs import CONFIG_DIR
 from robustloc.training.lightning_cli import run_cli
 from robustloc.training.run import run
 
+# Two trainings per test, end to end: slow. The windows themselves are checked bit for bit
+# against the PNGs in tests/data/test_framestore.py and the on-device preprocessing against the
+# loader's in tests/data/test_device_augmentation.py, in the fast suite.
+pytestmark = pytest.mark.slow
+
 TINY = ["debug=test", "data.crop_size=28", "trainer.max_steps=2", "trainer.limit_val_batches=0",
         "trainer.num_sanity_val_steps=0", "test=false", "trainer.deterministic=true"]
 
