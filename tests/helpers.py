@@ -135,10 +135,13 @@ def run_hydra_app(main: Callable[[], object], *args: str, cwd: Path,
 
     from hydra.core.global_hydra import GlobalHydra
 
-    manager = logging.Logger.manager
+    def every_logger():
+        named = logging.Logger.manager.loggerDict.items()
+        return [(key, lg) for key, lg in [("", logging.getLogger()), *named]
+                if isinstance(lg, logging.Logger)]
+
     loggers = {key: (lg.level, list(lg.handlers), lg.propagate, lg.disabled)
-               for key, lg in [("", logging.getLogger()), *manager.loggerDict.items()]
-               if isinstance(lg, logging.Logger)}
+               for key, lg in every_logger()}
     environ, argv, here = dict(os.environ), sys.argv, os.getcwd()
     threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     os.environ["HYDRA_FULL_ERROR"] = "0"
@@ -157,9 +160,7 @@ def run_hydra_app(main: Callable[[], object], *args: str, cwd: Path,
         torch.set_num_threads(threads)
         torch.use_deterministic_algorithms(deterministic)
         GlobalHydra.instance().clear()
-        for key, lg in [("", logging.getLogger()), *manager.loggerDict.items()]:
-            if not isinstance(lg, logging.Logger):
-                continue
+        for key, lg in every_logger():
             level, handlers, propagate, disabled = loggers.get(key, (logging.NOTSET, [], True,
                                                                     False))
             for handler in set(lg.handlers) - set(handlers):
