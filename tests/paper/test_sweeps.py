@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from filelock import FileLock
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from PIL import Image
@@ -434,3 +435,20 @@ def test_a_broken_benchmark_is_a_failed_record_that_the_table_notes(tmp_path, mo
     assert record["status"] == "failed" and "RuntimeError: no such device" in record["error"]
     value = SweepResults(tmp_path, "smoke").value(TABLES["frames"].sections[0].rows[0].ours[0])
     assert value.reason.startswith("benchmark failed: RuntimeError: no such device")
+
+
+def test_reproduce_refuses_in_one_line_while_another_writer_holds_a_scene(tmp_path, monkeypatch,
+                                                                         capsys):
+    root = tmp_path / "data"
+    monkeypatch.setenv("SMOKE_DATA_ROOT", str(root))
+    scene_dir = root / reproduce.SMOKE_SCENES[0]
+    scene_dir.mkdir(parents=True)
+    with FileLock(scene_dir / ".prepare.lock", timeout=0):
+        status = reproduce.main(["--scale", "smoke", "--sweeps-root", str(tmp_path / "sweeps"),
+                                 "--only", "graph"])
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert status == 2 and len(lines) == 1, captured.err
+    assert lines[0].startswith("robustloc.paper.reproduce: error: ")
+    assert str(scene_dir) in lines[0] and "another robustloc-prepare" in lines[0]
+    assert "[sweep]" not in captured.out

@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import pytest
 import torch
+from filelock import FileLock
 
 from robustloc.data.synthetic import corpus as corpus_module
 from robustloc.data.synthetic.corpus import (
@@ -147,3 +148,18 @@ def test_console_script_exit_status(tmp_path):
     assert bad.returncode == 2
     assert bad.stderr.strip().splitlines() == [
         "robustloc-pretrain: error: --steps and --batch-size must be >= 1, got 0, 32"]
+
+
+def test_a_second_pretraining_of_the_same_trunk_is_refused_with_one_line(tmp_path, capsys):
+    out = tmp_path / "trunks"
+    out.mkdir()
+    with FileLock(out / ".pretrain-resnet18.lock", timeout=0):
+        with pytest.raises(pt.PretrainLockedError) as err:
+            pt.pretrain(out, TINY, tmp_path / "corpus", progress=False, log=lambda m: None)
+        status = pt.main(["--out", str(out), "--steps", "4", "--no-progress"])
+    assert "another robustloc-pretrain is training the resnet18 trunk" in str(err.value)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(lines) == 1 and "another robustloc-pretrain" in lines[0]
+    # Nothing was rendered or trained meanwhile, and the lock is free again afterwards.
+    assert sorted(p.name for p in out.iterdir()) == [".pretrain-resnet18.lock"]
+    assert not (tmp_path / "corpus").exists()

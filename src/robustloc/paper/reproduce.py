@@ -351,7 +351,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     if not args.no_data:
         if scale != "paper" and not args.dry_run:
-            prepare_synthetic_data(data_root, scale, experiments)
+            try:
+                prepare_synthetic_data(data_root, scale, experiments)
+            except OSError as exc:  # another writer's lock, a full disk: its message names the path
+                print(f"robustloc.paper.reproduce: error: {exc}", file=sys.stderr, flush=True)
+                return 2
         elif scale == "paper":
             for line in check_paper_data(data_root, experiments):
                 print(f"[data] missing: {line}", flush=True)

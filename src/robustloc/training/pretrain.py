@@ -32,7 +32,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-__all__ = ["PretrainSpec", "main", "pretrain"]
+__all__ = ["PretrainLockedError", "PretrainSpec", "main", "pretrain"]
 
 #: Image size per backbone: the size the scale that uses it trains at.
 RECIPE_IMAGE_SIZE = {"resnet18": 64, "resnet34": 128, "resnet50": 128}
@@ -152,11 +152,40 @@ def _save_state(path: Path, net, optimizer, scheduler, step: int, digest: str) -
     atomic_write(path, buffer.getvalue())
 
 
+class PretrainLockedError(OSError):
+    """Another process is pretraining this trunk into the folder; the message is one line
+    naming its lock."""
+
+
 def pretrain(out: str | Path, spec: PretrainSpec, corpus_root: str | Path | None = None,
              save_every: int = 100, overwrite: bool = False, progress: bool = True,
              log=print) -> Path:  # fmt: skip
     """Render the corpus (cached), train, score the held-out town, write the trunk; returns the
-    path of ``synthetic-<backbone>.pth``."""
+    path of ``synthetic-<backbone>.pth``.
+
+    Holds ``<out>/.pretrain-<backbone>.lock`` throughout: two processes training one trunk
+    would both pay for it and write each other's resumable state, so a second one raises
+    :class:`PretrainLockedError` at once (an OS file lock, released however its process ends).
+    """
+    from filelock import FileLock, Timeout
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(out / f".pretrain-{spec.backbone}.lock", timeout=0)
+    try:
+        lock.acquire()
+    except Timeout:
+        raise PretrainLockedError(
+            f"{out}: another robustloc-pretrain is training the {spec.backbone} trunk here (it "
+            f"holds {lock.lock_file}); wait for it to finish") from None
+    try:
+        return _pretrain(out, spec, corpus_root, save_every, overwrite, progress, log)
+    finally:
+        lock.release()
+
+
+def _pretrain(out: Path, spec: PretrainSpec, corpus_root, save_every: int, overwrite: bool,
+              progress: bool, log) -> Path:
     import platform as _platform
 
     import numpy as np
@@ -171,8 +200,6 @@ def pretrain(out: str | Path, spec: PretrainSpec, corpus_root: str | Path | None
     from robustloc.models.backbone import torchvision_state_dict
     from robustloc.models.segmentation import SegmentationNet
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     weights = out / f"synthetic-{spec.backbone}.pth"
     record_path = weights.with_suffix(".json")
     digest = spec.digest()
