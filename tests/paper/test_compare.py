@@ -327,3 +327,61 @@ def test_tables_from_cells_json_are_the_tables_from_the_sweeps(tmp_path):
     assert to_markdown(again[0]) == to_markdown(first[0])
     assert (tmp_path / "a" / "cells.json").read_text() == (
         tmp_path / "b" / "cells.json").read_text()
+
+
+def test_new_seeds_in_sweeps_join_the_seeds_a_cells_json_recorded(tmp_path):
+    from robustloc.paper.cells import Chained, RecordedCells
+
+    write_tables(SweepResults(_ablation_fixture(tmp_path / "old"), "cpu"), tmp_path / "a", "cpu",
+                 ["ablation"])
+    new = tmp_path / "new" / "cpu"
+    # Seed 2 is new; seed 1 of the base model ran again with the same numbers.
+    write_run(new, "perturbed", {**CPU_BASE, "seed": "2"}, scale="cpu", test=errors(14.0, 4.0))
+    write_run(new, "perturbed", {**CPU_BASE, "seed": "1"}, scale="cpu", test=errors(12.0, 4.0))
+    write_run(new, "ablation", {"ablation": "plus_feature_graph", "seed": "2"}, scale="cpu",
+              test=errors(10.0, 5.0))
+    chained = Chained([SweepResults(new, "cpu"), RecordedCells(tmp_path / "a" / "cells.json")])
+    md = to_markdown(write_tables(chained, tmp_path / "b", "cpu", ["ablation"])[0])
+    # base t 10, 12, 14 -> 12.00 ± 2.00; feature t 8, 9, 10 -> 9.00 ± 1.00, r 3, 4, 5.
+    assert "| base model | 8.38 / 4.29 | 12.00 ± 2.00 / 4.00 ± 0.00 (3 of 5 seeds) |" in md
+    assert "| + feature map graph | 7.01 / 3.86 | 9.00 ± 1.00 / 4.00 ± 1.00 (3 of 5 seeds) |" in md
+    assert chained.reproduced == 1 and not any("another source" in n for n in chained.notes)
+    cells = json.loads((tmp_path / "b" / "cells.json").read_text())
+    base = next(c for c in cells["tables"]["ablation"]["cells"]
+                if c["select"].get("ablation") == "base" and c["metric"] == "mean")
+    assert sorted(base["seeds"]) == ["0", "1", "2"]
+
+
+def test_a_seed_two_sources_disagree_on_is_taken_from_the_first_and_noted(tmp_path):
+    from robustloc.paper.cells import Chained, RecordedCells
+
+    write_tables(SweepResults(_ablation_fixture(tmp_path / "old"), "cpu"), tmp_path / "a", "cpu",
+                 ["ablation"])
+    new = tmp_path / "new" / "cpu"
+    write_run(new, "perturbed", {**CPU_BASE, "seed": "0"}, scale="cpu", test=errors(11.0, 4.0))
+    chained = Chained([SweepResults(new, "cpu"), RecordedCells(tmp_path / "a" / "cells.json")])
+    md = to_markdown(write_tables(chained, tmp_path / "b", "cpu", ["ablation"])[0])
+    # base t 11 (new seed 0), 12 -> 11.50 ± 0.71.
+    assert "| base model | 8.38 / 4.29 | 11.50 ± 0.71 / 4.00 ± 0.00 (2 of 5 seeds) |" in md
+    assert chained.conflicts == [n for n in chained.notes if "another source" in n]
+    assert chained.conflicts == [
+        "perturbed ablation=base,data=synth_loop (mean), seed 0: 11 / 4 used, "
+        "another source recorded 10 / 4"]
+
+
+def test_tables_command_merges_sweeps_with_a_cells_json_and_says_what_reproduced(tmp_path,
+                                                                                 capsys):
+    from robustloc.paper.tables import main as tables_main
+
+    write_tables(SweepResults(_ablation_fixture(tmp_path / "old"), "cpu"), tmp_path / "a", "cpu",
+                 ["ablation"])
+    new = tmp_path / "new" / "cpu"
+    write_run(new, "perturbed", {**CPU_BASE, "seed": "1"}, scale="cpu", test=errors(12.0, 4.0))
+    write_run(new, "perturbed", {**CPU_BASE, "seed": "0"}, scale="cpu", test=errors(9.0, 4.0))
+    assert tables_main(["--sweeps", str(new), "--cells", str(tmp_path / "a" / "cells.json"),
+                        "--out", str(tmp_path / "b"), "--scale", "cpu",
+                        "--table", "ablation"]) == 0
+    out = capsys.readouterr().out
+    assert "Seeds in more than one source: 1 with the same numbers, 1 differing" in out
+    assert ("  differs: perturbed ablation=base,data=synth_loop (mean), seed 0: 9 / 4 used, "
+            "another source recorded 10 / 4") in out

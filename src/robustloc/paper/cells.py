@@ -19,6 +19,7 @@ sweeps beside them: :class:`Chained`) without the run folders.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -105,8 +106,11 @@ class RecordedCells:
 
 
 class Chained:
-    """Several sources of numbers, the first that has a cell answering for it (new sweeps
-    before a cells file of earlier runs)."""
+    """Several sources of numbers merged seed by seed, the first source that has a seed of a
+    cell answering for it (new sweeps before a cells file of earlier runs): the seeds 3-4 that
+    new sweeps ran join the seeds 0-2 that a cells file recorded. Where two sources both have a
+    seed and its numbers differ (beyond float rounding), the first one's are used and
+    :attr:`notes` says so; where they agree, :attr:`reproduced` counts it."""
 
     def __init__(self, sources: Sequence) -> None:
         if not sources:
@@ -116,25 +120,74 @@ class Chained:
             raise ValueError(f"sources of different scales: {', '.join(sorted(scales))}")
         self.sources = list(sources)
         self.scale: Scale = self.sources[0].scale
-        self.notes = [n for s in self.sources for n in getattr(s, "notes", [])]
+        self._notes = [n for s in self.sources for n in getattr(s, "notes", [])]
+        self._conflicts: dict[tuple, str] = {}
+        self._reproduced: set[tuple] = set()
 
-    def _source(self, cell: RunCell):
+    @property
+    def notes(self) -> list[str]:
+        return self._notes + self.conflicts
+
+    @property
+    def conflicts(self) -> list[str]:
+        """One line per (cell, seed) whose numbers two sources disagree on."""
+        return list(self._conflicts.values())
+
+    @property
+    def reproduced(self) -> int:
+        """How many (cell, seed) pairs two sources both had, with the same numbers."""
+        return len(self._reproduced)
+
+    def _merged(self, cell: RunCell) -> tuple[dict[str, tuple[float, ...]], dict[str, RunInfo],
+                                              Missing, list]:
+        numbers: dict[str, tuple[float, ...]] = {}
+        runs: dict[str, RunInfo] = {}
+        used: list = []
+        first_missing: Missing | None = None
         for source in self.sources:
-            if not isinstance(source.seed_numbers(cell), Missing):
-                return source
-        return self.sources[0]
+            got = source.seed_numbers(cell)
+            if isinstance(got, Missing):
+                first_missing = first_missing or got
+                continue
+            infos = source.seed_runs(cell)
+            for seed, values in got.items():
+                if seed not in numbers:
+                    numbers[seed] = values
+                    runs[seed] = infos.get(seed, RunInfo())
+                    if source not in used:
+                        used.append(source)
+                    continue
+                key = (cell_key(cell, self.scale), seed)
+                same = len(values) == len(numbers[seed]) and all(
+                    math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+                    for a, b in zip(values, numbers[seed], strict=True))
+                if same:
+                    self._reproduced.add(key)
+                else:
+                    self._conflicts[key] = (
+                        f"{_describe(cell, self.scale)}, seed {seed}: "
+                        f"{' / '.join(f'{v:.4g}' for v in numbers[seed])} used, another source "
+                        f"recorded {' / '.join(f'{v:.4g}' for v in values)}")
+        return numbers, runs, first_missing or Missing("no source has it"), used
 
     def seed_numbers(self, cell: RunCell) -> dict[str, tuple[float, ...]] | Missing:
-        return self._source(cell).seed_numbers(cell)
+        numbers, _, missing, _ = self._merged(cell)
+        return numbers or missing
 
     def seed_runs(self, cell: RunCell) -> dict[str, RunInfo]:
-        return self._source(cell).seed_runs(cell)
+        return self._merged(cell)[1]
 
     def value(self, cell: Cell) -> str | Missing:
         if isinstance(cell, BenchCell):
             values = [s.value(cell) for s in self.sources]
             return next((v for v in values if not isinstance(v, Missing)), values[0])
-        return self._source(cell).value(cell)
+        numbers, _, missing, used = self._merged(cell)
+        if not numbers:
+            return missing
+        if len(used) == 1:
+            return used[0].value(cell)
+        return format_seeds(dict(sorted(numbers.items(), key=lambda kv: _seed_order(kv[0]))),
+                            seeds_of(cell.sweep_at(self.scale), self.scale))
 
     def bench(self, sweep: str) -> dict | Missing:
         first: Missing | None = None
@@ -144,3 +197,13 @@ class Chained:
                 return got
             first = first or got
         return first  # type: ignore[return-value]
+
+
+def _seed_order(seed: str) -> tuple:
+    return (0, int(seed), "") if seed.isdigit() else (1, 0, seed)
+
+
+def _describe(cell: RunCell, scale: Scale) -> str:
+    select = ",".join(f"{k}={v}" for k, v in sorted(cell.select[scale].items()))
+    test = f" on {cell.test_at(scale)}" if cell.test_at(scale) else ""
+    return f"{cell.sweep_at(scale)} {select}{test} ({cell.metric})"

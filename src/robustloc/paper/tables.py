@@ -73,8 +73,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                      "or .hydra/overrides.yaml, as robustloc-train -m writes); nothing written")
     command = shlex.join(["robustloc-tables", *(argv if argv is not None else sys.argv[1:])])
     provenance = f"Written by `{command}` at {code_version()} on {platform()}."
+    chained = Chained(sources)
     try:
-        filled = write_tables(Chained(sources), args.out, args.scale, args.tables, provenance,
+        filled = write_tables(chained, args.out, args.scale, args.tables, provenance,
                               args.allow_mixed_hosts)
     except MixedRuns as exc:
         parser.error(str(exc))
@@ -87,6 +88,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"Table {f.table.number} {f.table.key:<15} {f.filled}/{total} cells filled "
               f"-> {args.out / (f.table.key + '.md')}")
     print(f"All tables: {args.out / 'tables.md'}, {args.out / 'tables.tex'}")
+    if len(sources) > 1:
+        print(f"Seeds in more than one source: {chained.reproduced} with the same numbers, "
+              f"{len(chained.conflicts)} differing (the first source's used)")
+        for line in chained.conflicts:
+            print(f"  differs: {line}")
     if not any(f.filled for f in filled):
         print(f"robustloc-tables: error: no cell filled from the runs in {args.sweeps} at the "
               f"{args.scale} scale (each table's notes say why, cell by cell)", file=sys.stderr)
