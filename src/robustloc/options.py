@@ -73,14 +73,14 @@ def positive_int(text: str) -> int:
 
 
 def add_checkpoint_arguments(parser: argparse.ArgumentParser, *, several: bool = False,
-                             test_data: bool = False) -> None:
+                             test_data: bool = False, required: bool = True) -> None:
     """The arguments of a command that reads robustloc checkpoints: ``--checkpoint`` and its
     ``--config`` (repeated, each with a ``--name``, when ``several``); with ``test_data`` the
     prepared test data in place of the checkpoint's (``--root``, ``--scene``, ``--sequences``);
     and ``--device`` (``None`` when not given: the command picks cuda where available, else
-    cpu)."""
+    cpu); ``required=False`` for a command that has another mode (it checks for itself)."""
     if several:
-        parser.add_argument("--checkpoint", action="append", required=True,
+        parser.add_argument("--checkpoint", action="append", required=required,
                             help="a .ckpt written by robustloc (repeat for several models)")
         parser.add_argument("--config", action="append",
                             help="a network config per --checkpoint, in order, instead of the "
@@ -88,7 +88,8 @@ def add_checkpoint_arguments(parser: argparse.ArgumentParser, *, several: bool =
         parser.add_argument("--name", action="append",
                             help="a label per --checkpoint (default: the run folder's name)")
     else:
-        parser.add_argument("--checkpoint", required=True, help="a .ckpt written by robustloc")
+        parser.add_argument("--checkpoint", required=required,
+                            help="a .ckpt written by robustloc")
         parser.add_argument("--config", help="a config of the network instead of the one the "
                             "checkpoint records (a run's config.yaml, or RobustLoc arguments)")
     if test_data:

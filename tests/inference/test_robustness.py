@@ -163,3 +163,67 @@ def test_missing_checkpoint_from_the_console(tmp_path, capfd, caplog):
     assert main(["--checkpoint", str(tmp_path / "none.ckpt"), "--out", str(tmp_path)]) == 2
     assert stderr_lines(capfd, caplog) == [f"robustloc-robustness: {tmp_path / 'none.ckpt'}: "
                                            "checkpoint not found"]
+
+
+def _seed_record(name: str, clean: float, cells: dict, reference: dict | None) -> dict:
+    record = {"name": name, **_result(clean, cells)}
+    if reference is not None:
+        record["mce"] = {"reference": "ref", **{m: corruption_errors(record, reference, m)
+                                                for m in ("t_median", "r_median")}}
+    return record
+
+
+def _seed_folders(tmp_path) -> list[str]:
+    """Two seeds of a network 'a' and of the reference 'ref' (hand-computed mCE below)."""
+    folders = []
+    for seed, (a_cells, ref_cells) in enumerate([([2.0, 4.0], [4.0, 6.0]),
+                                                 ([3.0, 5.0], [4.0, 4.0])]):
+        ref = _result(2.0, {"fog": ref_cells})
+        folder = tmp_path / f"seed{seed}"
+        folder.mkdir()
+        for name, record in (("a", _seed_record("a", 1.0 + seed, {"fog": a_cells}, ref)),
+                             ("ref", _seed_record("ref", 2.0, {"fog": ref_cells}, ref))):
+            (folder / f"{name}.json").write_text(json.dumps(record))
+        (folder / "notes.json").write_text(json.dumps({"not": "a result"}))
+        folders.append(str(folder))
+    return folders
+
+
+def test_seeds_are_combined_into_mean_std_cells_and_mce_over_seeds(tmp_path, capsys):
+    folders = _seed_folders(tmp_path)
+    out = tmp_path / "combined"
+    assert main(["--combine", *folders, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    table = (out / "robustness.md").read_text()
+    # Clean t 1 and 2: 1.5 ± 0.71; fog severity 1: 2 and 3: 2.5 ± 0.71 (rotation 10x).
+    assert "### a (2 seeds: mean ± std)" in table
+    assert "| fog | 1.5 ± 0.71 / 15 ± 7.1 | 2.5 ± 0.71 / 25 ± 7.1 | 4.5 ± 0.71 / 45 ± 7.1 |" \
+        in table
+    # mCE per seed: 6 / 10 = 60 % and 8 / 8 = 100 %: 80.0 ± 28.3 %; relative: (1 + 3) / (2 + 4)
+    # = 66.7 % and (1 + 3) / (2 + 2) = 100 %: 83.3 ± 23.6 %.
+    assert "| a | 2 | 80.0 ± 28.3 % | 83.3 ± 23.6 % | 80.0 ± 28.3 % | 83.3 ± 23.6 % |" in table
+    assert "| ref | 2 | 100.0 ± 0.0 % |" in table
+    seeds = json.loads((out / "seeds.json").read_text())
+    assert seeds["networks"]["a"]["mce"]["t_median"]["mce"] == pytest.approx([0.6, 1.0])
+    assert "a: 2 seeds; t_median: mCE 80.0 ± 28.3 %" in printed
+    for metric in ("t_median", "r_median"):
+        assert (out / f"robustness_{metric}.png").stat().st_size > 1000
+
+
+def test_combine_refuses_folders_that_do_not_match_in_one_line(tmp_path, capsys):
+    folders = _seed_folders(tmp_path)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["--combine", folders[0], str(empty), "--out", str(tmp_path / "o")]) == 2
+    other = tmp_path / "seed2"
+    other.mkdir()
+    (other / "a.json").write_text(json.dumps(_seed_record("a", 1.0, {"snow": [1.0, 2.0]}, None)))
+    (other / "ref.json").write_text(json.dumps(_seed_record("ref", 1.0, {"fog": [1.0]}, None)))
+    assert main(["--combine", folders[0], str(other), "--out", str(tmp_path / "o")]) == 2
+    assert main(["--combine", folders[0], "--checkpoint", "x.ckpt"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[0] == (f"robustloc-robustness: --combine {empty}: no robustness result in it "
+                      "(the <name>.json files that robustloc-robustness writes)")
+    assert err[1].startswith("robustloc-robustness: a: its corruptions and severities")
+    assert err[-1].endswith("--combine reads earlier results: give it without --checkpoint")
+    assert not (tmp_path / "o" / "robustness.md").exists()

@@ -27,7 +27,7 @@ relative mCE then averages the kinds where it is defined, and names the others.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,11 +48,14 @@ from robustloc.models.trunk_head import has_split
 __all__ = [
     "Corruption",
     "centre_errors",
+    "combine_seeds",
     "corruption_errors",
     "evaluate_grid",
     "markdown_table",
     "model_outputs",
+    "percent_over_seeds",
     "plot_curves",
+    "seed_markdown",
 ]
 
 Errors = dict[str, float]
@@ -218,25 +221,36 @@ def markdown_table(results: Mapping[str, Result], metrics: tuple[str, ...] = ("t
     return "\n".join(out)
 
 
-def plot_curves(results: Mapping[str, Result], metric: str, path: str | Path,
-                unit: str = "") -> Path:
-    """One panel per corruption, ``metric`` against severity (0 = clean), one line per model."""
+def plot_curves(results: Mapping[str, Result | Sequence[Result]], metric: str,
+                path: str | Path, unit: str = "") -> Path:
+    """One panel per corruption, ``metric`` against severity (0 = clean), one line per model.
+    A model given as several results (its seeds) is drawn as their mean with a band from the
+    lowest to the highest seed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    kinds = list(dict.fromkeys(k for r in results.values() for k in r["corruptions"]))
+    kinds = list(dict.fromkeys(
+        k for given in results.values()
+        for r in ([given] if isinstance(given, Mapping) else given) for k in r["corruptions"]))
     cols = min(4, max(1, len(kinds)))
     rows = max(1, math.ceil(len(kinds) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False,
                              sharex=True)
     for ax, kind in zip(axes.flat, kinds, strict=False):
-        for name, result in results.items():
-            cells = result["corruptions"].get(kind, {})
+        for name, given in results.items():
+            runs = [given] if isinstance(given, Mapping) else list(given)
+            cells = runs[0]["corruptions"].get(kind, {})
             xs = [0, *sorted(int(s) for s in cells)]
-            ys = [result["clean"][metric], *(cells[str(s)][metric] for s in xs[1:])]
-            ax.plot(xs, ys, marker="o", label=name)
+            ys = np.array([[run["clean"][metric],
+                            *(run["corruptions"][kind][str(s)][metric] for s in xs[1:])]
+                           for run in runs])
+            label = name if len(runs) == 1 else f"{name} ({len(runs)} seeds)"
+            line, = ax.plot(xs, ys.mean(axis=0), marker="o", label=label)
+            if len(runs) > 1:
+                ax.fill_between(xs, ys.min(axis=0), ys.max(axis=0), color=line.get_color(),
+                                alpha=0.2, linewidth=0)
         ax.set_title(kind)
         ax.set_xticks(range(0, 6))
         ax.grid(alpha=0.3)
@@ -255,3 +269,92 @@ def plot_curves(results: Mapping[str, Result], metric: str, path: str | Path,
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _mean_std(values: Sequence[float]) -> str:
+    if len(values) == 1:
+        return f"{values[0]:.3g}"
+    return f"{np.mean(values):.3g} ± {np.std(values, ddof=1):.2g}"
+
+
+def combine_seeds(records: Mapping[str, Sequence[dict]]) -> dict[str, dict]:
+    """The seeds of each network side by side: ``records[name]`` are the records that
+    ``robustloc-robustness`` wrote for one network, one per seed (each a :data:`Result`, with
+    its ``"mce"`` against the reference of its own seed where one was given). Returns, per
+    network, ``{"seeds": n, "mce": {metric: {"mce": [per seed], "relative_mce": [...]}}}``.
+
+    Every seed of every network must hold the same corruptions and severities, and the mCE of
+    either all seeds or none, against one reference name; a ValueError says which differs."""
+    out = {}
+    grid = None
+    for name, runs in records.items():
+        if not runs:
+            raise ValueError(f"{name}: no seed")
+        for run in runs:
+            this = {k: sorted(v) for k, v in run["corruptions"].items()}
+            if grid is None:
+                grid, first = this, name
+            elif this != grid:
+                raise ValueError(f"{name}: its corruptions and severities {this} are not those "
+                                 f"of {first} {grid}")
+        with_mce = [run for run in runs if run.get("mce")]
+        if with_mce and len(with_mce) != len(runs):
+            raise ValueError(f"{name}: {len(with_mce)} of its {len(runs)} seeds have an mCE")
+        references = {run["mce"]["reference"] for run in with_mce}
+        if len(references) > 1:
+            raise ValueError(f"{name}: its seeds' mCE are against different references "
+                             f"({', '.join(sorted(references))})")
+        mce = {}
+        for metric in ("t_median", "r_median"):
+            if with_mce:
+                mce[metric] = {key: [run["mce"][metric][key] for run in with_mce]
+                               for key in ("mce", "relative_mce")}
+        out[name] = {"seeds": len(runs), "mce": mce}
+    return out
+
+
+def seed_markdown(records: Mapping[str, Sequence[dict]],
+                  metrics: tuple[str, ...] = ("t_median", "r_median")) -> str:
+    """As :func:`markdown_table`, each cell the mean ± standard deviation over a network's seeds
+    (``records[name]``: one :data:`Result` per seed), then the mean corruption errors over seeds
+    where the records have them (each seed against the reference's run of the same seed)."""
+    combined = combine_seeds(records)
+    out = []
+    for name, runs in records.items():
+        first = runs[0]
+        severities = sorted({int(s) for cells in first["corruptions"].values() for s in cells})
+        out.append(f"### {name} ({len(runs)} seeds: mean ± std)\n\n{' / '.join(metrics)}\n")
+        out.append("| corruption | " + " | ".join(str(s) for s in [0, *severities]) + " |")
+        out.append("| --- |" + " ---: |" * (len(severities) + 1))
+
+        for kind in first["corruptions"]:
+            per_seed = [[run["clean"], *(run["corruptions"][kind][str(s)] for s in severities)]
+                        for run in runs]
+            row = [" / ".join(_mean_std([seed[k][m] for seed in per_seed]) for m in metrics)
+                   for k in range(len(severities) + 1)]
+            out.append(f"| {kind} | " + " | ".join(row) + " |")
+        out.append("")
+    if any(c["mce"] for c in combined.values()):
+        out += ["### mean corruption error over seeds (reference = 100 %)", "",
+                "| model | seeds | " + " | ".join(f"mCE {m} | relative mCE {m}"
+                                                  for m in ("t_median", "r_median")) + " |",
+                "| --- | ---: |" + " ---: | ---: |" * 2]
+        for name, c in combined.items():
+            if not c["mce"]:
+                continue
+            cells = [percent_over_seeds(c["mce"][m][key]) for m in ("t_median", "r_median")
+                     for key in ("mce", "relative_mce")]
+            out.append(f"| {name} | {c['seeds']} | " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
+def percent_over_seeds(values: Sequence[float]) -> str:
+    """``"mean ± std %"`` of fractions over seeds (NaN seeds left out, and counted)."""
+    finite = [100 * v for v in values if math.isfinite(v)]
+    if not finite:
+        return "n/a"
+    text = f"{np.mean(finite):.1f}" if len(finite) == 1 else (
+        f"{np.mean(finite):.1f} ± {np.std(finite, ddof=1):.1f}")
+    return text + " %" + ("" if len(finite) == len(values) else
+                          f" ({len(finite)} of {len(values)} seeds defined)")

@@ -14,6 +14,15 @@ does); the test sequences, window and image size are the checkpoint's unless ``-
 per model (errors per corruption x severity; with ``--reference`` also its corruption errors),
 ``robustness.md`` (the tables) and ``robustness_<metric>.png`` (the curves). See
 ``docs/robustness.md``.
+
+Seeds: run the command once per seed (each seed's checkpoints, ``--name`` the same for a
+network in every run, ``--reference`` that seed's reference network), then::
+
+    robustloc-robustness --combine robustness/seed0 robustness/seed1 robustness/seed2 \\
+        --out robustness/
+
+writes ``robustness.md`` with each cell as mean ± std over the seeds and the mCE over seeds,
+``seeds.json`` (the per-seed mCE) and the curves with a band from the lowest to the highest seed.
 """
 
 from __future__ import annotations
@@ -38,7 +47,10 @@ def _parser() -> argparse.ArgumentParser:
         prog="robustloc-robustness",
         description="Pose errors per corruption and severity (ImageNet-C protocol) and the mean "
                     "corruption error against a reference model.")
-    add_checkpoint_arguments(p, several=True, test_data=True)
+    add_checkpoint_arguments(p, several=True, test_data=True, required=False)
+    p.add_argument("--combine", nargs="+", metavar="DIR",
+                   help="instead of evaluating: the output folders of earlier runs, one per "
+                        "seed, to write side by side as mean ± std with bands over the seeds")
     p.add_argument("--reference", help="the reference model's checkpoint for mCE (evaluated too "
                                        "if it is not one of --checkpoint)")
     p.add_argument("--reference-config", help="a network config of the reference instead of "
@@ -102,9 +114,77 @@ def _mce_table(summary: dict[str, dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _read_seed_folders(folders: list[str]) -> dict[str, list[dict]]:
+    """``{network name: [record per folder]}`` from the ``<name>.json`` files of each folder."""
+    records: dict[str, list[dict]] = {}
+    for folder in map(Path, folders):
+        files = sorted(folder.glob("*.json")) if folder.is_dir() else []
+        found = 0
+        for file in files:
+            try:
+                record = json.loads(file.read_text())
+            except (OSError, ValueError) as err:
+                raise ValueError(f"{file}: not a readable JSON file ({err})") from None
+            if not isinstance(record, dict) or "corruptions" not in record:
+                continue  # another command's file
+            records.setdefault(str(record.get("name") or file.stem), []).append(record)
+            found += 1
+        if not found:
+            raise ValueError(f"--combine {folder}: no robustness result in it (the <name>.json "
+                             "files that robustloc-robustness writes)")
+    counts = {name: len(runs) for name, runs in records.items()}
+    if len(set(counts.values())) > 1:
+        raise ValueError("--combine: the folders do not hold the same networks (seeds per "
+                         f"network: {', '.join(f'{n} {c}' for n, c in counts.items())})")
+    return records
+
+
+def _combine(args) -> int:
+    from robustloc.inference.robustness import (
+        combine_seeds,
+        percent_over_seeds,
+        plot_curves,
+        seed_markdown,
+    )
+
+    try:
+        records = _read_seed_folders(args.combine)
+        combined = combine_seeds(records)
+    except ValueError as err:
+        print(f"robustloc-robustness: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "robustness.md", seed_markdown(records))
+    atomic_write(out / "seeds.json", json.dumps(
+        {"folders": args.combine, "networks": combined}, indent=2) + "\n")
+    if any(run["corruptions"] for runs in records.values() for run in runs):
+        for metric in MCE_METRICS:
+            plot_curves(records, metric, out / f"robustness_{metric}.png", _UNITS[metric[0]])
+    for name, c in combined.items():
+        line = f"{name}: {c['seeds']} seeds"
+        if c["mce"]:
+            line += "; " + "; ".join(f"{m}: mCE {percent_over_seeds(c['mce'][m]['mce'])}"
+                                     for m in MCE_METRICS)
+        print(line)
+    print(f"robustloc-robustness: {len(records)} network(s) over {len(args.combine)} seed "
+          f"folder(s) -> {out}", file=sys.stderr)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``robustloc-robustness``; returns the exit status."""
     args = _parser().parse_args(argv)
+    if args.combine or not args.checkpoint:
+        if not args.combine:
+            print("robustloc-robustness: give --checkpoint (repeatable), or --combine with "
+                  "earlier results", file=sys.stderr)
+            return 2
+        if args.checkpoint:
+            print("robustloc-robustness: --combine reads earlier results: give it without "
+                  "--checkpoint", file=sys.stderr)
+            return 2
+        return _combine(args)
     # Imported after parsing: --help and argument errors answer without loading torch.
     import torch
 
