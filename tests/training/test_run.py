@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import inspect
 import json
@@ -394,3 +395,18 @@ def test_results_record_the_host_and_the_median_position_constant(tiny_run, tiny
     assert constant["t_mean"] == pytest.approx(gap.mean(), rel=1e-9)
     assert constant["t_median"] == pytest.approx(np.median(gap), rel=1e-9)
     assert constant["r_median"] == pytest.approx(res["baseline"]["all"]["r_median"], rel=1e-12)
+
+
+def test_results_name_the_trunk_file_and_its_hash(tiny_root, tmp_path):
+    from torchvision.models import resnet18
+
+    torch.manual_seed(0)
+    file = tmp_path / "trunk.pth"
+    torch.save(resnet18().state_dict(), file)
+    run(_cfg(tiny_root, tmp_path / "init", "trainer.fast_dev_run=true", "model.backbone=resnet18",
+             f"model.weights={file}"), overrides=[])
+    want = hashlib.sha256(file.read_bytes()).hexdigest()
+    assert _results(tmp_path / "init")["trunk"] == [{"file": str(file), "sha256": want}]
+    run(_cfg(tiny_root, tmp_path / "scratch", "trainer.fast_dev_run=true",
+             "model.backbone=resnet18"), overrides=[])
+    assert _results(tmp_path / "scratch")["trunk"] == []

@@ -101,8 +101,11 @@ class ResNetBackbone(nn.Module):
         if name not in BACKBONES:
             raise ValueError(f"backbone: unknown name '{name}', expected one of {BACKBONES}")
         resnet = get_model(name, weights=None)
+        #: The file the initial weights came from (None: random initialisation).
+        self.weights_file: Path | None = None
         if weights != "none":
             state, file = _read_state_dict(name, weights)
+            self.weights_file = file
             try:
                 missing, unexpected = resnet.load_state_dict(state, strict=False)
             except RuntimeError as err:

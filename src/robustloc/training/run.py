@@ -11,7 +11,9 @@ tests a given checkpoint. Every run writes
      "baseline" / "constant": {sequence | "all": {...}},  # mean pose / median-position pose,
                                                           # on the scored frames
      "extra_tests": {name: {"test", "test_per_sequence", "test_frames", "baseline"}},
-     "host": {"cpu", "cores", "torch_threads", "gpu"}, "best_ckpt": str | null,
+     "host": {"cpu", "cores", "torch_threads", "gpu"},
+     "trunk": [{"file", "sha256"}],  # the files the trunks' initial weights came from
+     "best_ckpt": str | null,
      "last_ckpt": str | null, "rerun": str,  # with rerun=<out.rrd>
      ...}
 
@@ -390,6 +392,23 @@ def run(cfg: DictConfig, overrides: Sequence[str] = (), mode: str = "train",
         return _run_locked(cfg, run_dir, overrides, mode, raise_errors)
 
 
+def trunk_provenance(module: torch.nn.Module) -> list[dict[str, str]]:
+    """``[{"file", "sha256"}]`` of every file a trunk of ``module`` took its initial weights
+    from (empty from scratch): the same ``model.weights=synthetic`` names a file that each
+    machine makes for itself, and the hash says which."""
+    import hashlib
+
+    from robustloc.models.backbone import ResNetBackbone
+
+    files = sorted({str(m.weights_file) for m in module.modules()
+                    if isinstance(m, ResNetBackbone) and m.weights_file is not None})
+    out = []
+    for file in files:
+        with open(file, "rb") as f:
+            out.append({"file": file, "sha256": hashlib.file_digest(f, "sha256").hexdigest()})
+    return out
+
+
 def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], mode: str,
                 raise_errors: bool) -> float:
     results: dict[str, Any] = {"status": "failed", "error": None, "overrides": list(overrides),
@@ -420,6 +439,7 @@ def _run_locked(cfg: DictConfig, run_dir: Path, overrides: Sequence[str], mode: 
         resolved = _resolved(cfg)
         atomic_write(run_dir / "config.yaml", OmegaConf.to_yaml(resolved))
         built = build(cfg)
+        results["trunk"] = trunk_provenance(built.module)
         config_dir = _config_dir()
         for callback in built.trainer.callbacks:
             if isinstance(callback, LastCheckpointOnException):
