@@ -352,23 +352,6 @@ def test_new_seeds_in_sweeps_join_the_seeds_a_cells_json_recorded(tmp_path):
     assert sorted(base["seeds"]) == ["0", "1", "2"]
 
 
-def test_a_seed_two_sources_disagree_on_is_taken_from_the_first_and_noted(tmp_path):
-    from robustloc.paper.cells import Chained, RecordedCells
-
-    write_tables(SweepResults(_ablation_fixture(tmp_path / "old"), "cpu"), tmp_path / "a", "cpu",
-                 ["ablation"])
-    new = tmp_path / "new" / "cpu"
-    write_run(new, "perturbed", {**CPU_BASE, "seed": "0"}, scale="cpu", test=errors(11.0, 4.0))
-    chained = Chained([SweepResults(new, "cpu"), RecordedCells(tmp_path / "a" / "cells.json")])
-    md = to_markdown(write_tables(chained, tmp_path / "b", "cpu", ["ablation"])[0])
-    # base t 11 (new seed 0), 12 -> 11.50 ± 0.71.
-    assert "| base model | 8.38 / 4.29 | 11.50 ± 0.71 / 4.00 ± 0.00 (2 of 5 seeds) |" in md
-    assert chained.conflicts == [n for n in chained.notes if "another source" in n]
-    assert chained.conflicts == [
-        "perturbed ablation=base,data=synth_loop (mean), seed 0: 11 / 4 used, "
-        "another source recorded 10 / 4"]
-
-
 def test_tables_command_merges_sweeps_with_a_cells_json_and_says_what_reproduced(tmp_path,
                                                                                  capsys):
     from robustloc.paper.tables import main as tables_main
@@ -385,3 +368,8 @@ def test_tables_command_merges_sweeps_with_a_cells_json_and_says_what_reproduced
     assert "Seeds in more than one source: 1 with the same numbers, 1 differing" in out
     assert ("  differs: perturbed ablation=base,data=synth_loop (mean), seed 0: 9 / 4 used, "
             "another source recorded 10 / 4") in out
+    # The sweep's seed 0 (9) is used beside seed 1 (12): 10.50 ± 2.12.
+    md = (tmp_path / "b" / "ablation.md").read_text()
+    assert "| base model | 8.38 / 4.29 | 10.50 ± 2.12 / 4.00 ± 0.00 (2 of 5 seeds) |" in md
+    cells = json.loads((tmp_path / "b" / "cells.json").read_text())
+    assert any("9 / 4 used, another source recorded 10 / 4" in n for n in cells["notes"])
