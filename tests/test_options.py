@@ -65,7 +65,13 @@ def test_the_commands_that_read_checkpoints_take_one_argument_set():
 
     several = _checkpoint_options(robustness_cli._parser())
     assert set(several) == CHECKPOINT_OPTIONS
-    assert _checkpoint_options(salience_cli._parser()) == several
+    salience = _checkpoint_options(salience_cli._parser())
+    # robustloc-robustness --combine reads earlier results instead of checkpoints, so there
+    # --checkpoint alone is optional (main refuses neither or both in one line).
+    kind, text, required, default = several["--checkpoint"]
+    assert required is False
+    assert salience.pop("--checkpoint") == (kind, text, True, default)
+    assert salience == {k: v for k, v in several.items() if k != "--checkpoint"}
     single = _checkpoint_options(stream_cli._parser())
     assert set(single) == {"--checkpoint", "--config", "--device"}
     assert single["--device"] == several["--device"]
