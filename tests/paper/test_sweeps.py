@@ -120,9 +120,9 @@ def test_cpu_scale_is_procedural_64px_pretrained_resnet18_fixed_steps_and_seeds(
             0.0, -3.0, 0.0, -3.0]  # the paper's elsewhere
     five, three = ["0", "1", "2", "3", "4"], ["0", "1", "2"]
     assert sweep_params("cpu", "perturbed")["seed"] == list(published.SEEDS["cpu"]) == five
-    for sweep in ("ablation", "retrieval"):
-        assert sweep_params("cpu", sweep)["seed"] == five
-    for sweep in ("graph", "rotation", "perturbed_noisy"):
+    for sweep in ("ablation", "retrieval", "graph", "rotation", "robotcar", "4seasons"):
+        assert sweep_params("cpu", sweep)["seed"] == list(plan.seeds_of(sweep, "cpu")) == five
+    for sweep in ("perturbed_noisy", "frames"):
         assert sweep_params("cpu", sweep)["seed"] == list(plan.seeds_of(sweep, "cpu")) \
             == three
     assert cfg.hydra.sweep.dir.endswith("/cpu/perturbed")
@@ -206,9 +206,8 @@ def test_pending_cells_at_the_cpu_scale_are_one_run_per_cell_and_seed(tmp_path):
     write_run(sweeps, "graph", {"graph": "grid", "seed": "1"}, scale="cpu", status="failed")
     results = SweepResults(sweeps, "cpu")
     assert reproduce.pending_cells("graph", "cpu", results) == [
-        {"graph": "grid", "seed": "1"}, {"graph": "grid", "seed": "2"},
-        {"graph": "self_cross", "seed": "0"}, {"graph": "self_cross", "seed": "1"},
-        {"graph": "self_cross", "seed": "2"}]
+        {"graph": "grid", "seed": s} for s in "1234"] + [
+        {"graph": "self_cross", "seed": s} for s in "01234"]
 
 
 def test_launch_groups_cover_exactly_the_pending_cells():

@@ -9,4 +9,4 @@ hydra:
   sweeper:
     params:
       data: synth_loop_a,synth_loop_b,synth_loop_hard
-      seed: 0,1,2
+      seed: 0,1,2,3,4

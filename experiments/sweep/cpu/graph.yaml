@@ -11,4 +11,4 @@ hydra:
   sweeper:
     params:
       graph: grid,self_cross
-      seed: 0,1,2
+      seed: 0,1,2,3,4

@@ -10,4 +10,4 @@ hydra:
   sweeper:
     params:
       data: synth_robotcar_within,synth_robotcar
-      seed: 0,1,2
+      seed: 0,1,2,3,4

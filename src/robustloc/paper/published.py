@@ -28,12 +28,12 @@ SEEDS: dict[Scale, tuple[str, ...]] = {"smoke": (), "cpu": ("0", "1", "2", "3", 
                                        "paper": ()}
 _THREE = {"cpu": ("0", "1", "2")}
 #: Sweeps with their own seeds: the diagnosis design shares 8 seeds between its variants; the
-#: graph and rotation variants (Table 5), the noisy-training column and the other scenes'
-#: tables take three.
+#: noisy-training column, Table 6 and the baselines on the other scenes take three. Table 5's
+#: sweeps (graph, rotation, and robotcar / 4seasons for its complete-graph and log-quaternion
+#: rows) take the default five: at three seeds its two largest effects had a power near 0.4.
 SWEEP_SEEDS: dict[str, dict[Scale, tuple[str, ...]]] = {
     "diagnosis": {"cpu": tuple(str(s) for s in range(8))},
-    **{sweep: _THREE for sweep in ("graph", "rotation", "perturbed_noisy", "frames", "robotcar",
-                                   "4seasons", "baselines")},
+    **{sweep: _THREE for sweep in ("perturbed_noisy", "frames", "baselines")},
 }
 
 #: Paper scene -> Hydra data config name, per scale. The smoke-scale names are synthetic
