@@ -231,16 +231,16 @@ def plot_curves(results: Mapping[str, Result | Sequence[Result]], metric: str,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    kinds = list(dict.fromkeys(
-        k for given in results.values()
-        for r in ([given] if isinstance(given, Mapping) else given) for k in r["corruptions"]))
+    series = {name: [given] if isinstance(given, Mapping) else list(given)
+              for name, given in results.items()}
+    kinds = list(dict.fromkeys(k for runs in series.values() for r in runs
+                               for k in r["corruptions"]))
     cols = min(4, max(1, len(kinds)))
     rows = max(1, math.ceil(len(kinds) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False,
                              sharex=True)
     for ax, kind in zip(axes.flat, kinds, strict=False):
-        for name, given in results.items():
-            runs = [given] if isinstance(given, Mapping) else list(given)
+        for name, runs in series.items():
             cells = runs[0]["corruptions"].get(kind, {})
             xs = [0, *sorted(int(s) for s in cells)]
             ys = np.array([[run["clean"][metric],
@@ -313,12 +313,12 @@ def combine_seeds(records: Mapping[str, Sequence[dict]]) -> dict[str, dict]:
     return out
 
 
-def seed_markdown(records: Mapping[str, Sequence[dict]],
+def seed_markdown(records: Mapping[str, Sequence[dict]], combined: Mapping[str, dict],
                   metrics: tuple[str, ...] = ("t_median", "r_median")) -> str:
     """As :func:`markdown_table`, each cell the mean ± standard deviation over a network's seeds
     (``records[name]``: one :data:`Result` per seed), then the mean corruption errors over seeds
-    where the records have them (each seed against the reference's run of the same seed)."""
-    combined = combine_seeds(records)
+    where the records have them (each seed against the reference's run of the same seed);
+    ``combined`` is :func:`combine_seeds` of ``records``."""
     out = []
     for name, runs in records.items():
         first = runs[0]

@@ -155,7 +155,7 @@ def _combine(args) -> int:
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "robustness.md", seed_markdown(records))
+    atomic_write(out / "robustness.md", seed_markdown(records, combined))
     atomic_write(out / "seeds.json", json.dumps(
         {"folders": args.combine, "networks": combined}, indent=2) + "\n")
     if any(run["corruptions"] for runs in records.values() for run in runs):

@@ -123,6 +123,7 @@ class Chained:
         self._notes = [n for s in self.sources for n in getattr(s, "notes", [])]
         self._conflicts: dict[tuple, str] = {}
         self._reproduced: set[tuple] = set()
+        self._merges: dict[tuple, tuple] = {}
 
     @property
     def notes(self) -> list[str]:
@@ -140,6 +141,14 @@ class Chained:
 
     def _merged(self, cell: RunCell) -> tuple[dict[str, tuple[float, ...]], dict[str, RunInfo],
                                               Missing, list]:
+        # A table asks for a cell's numbers, runs and value in turn: merge each cell once.
+        key = cell_key(cell, self.scale)
+        if key not in self._merges:
+            self._merges[key] = self._merge(cell)
+        return self._merges[key]
+
+    def _merge(self, cell: RunCell) -> tuple[dict[str, tuple[float, ...]], dict[str, RunInfo],
+                                             Missing, list]:
         numbers: dict[str, tuple[float, ...]] = {}
         runs: dict[str, RunInfo] = {}
         used: list = []

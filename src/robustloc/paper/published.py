@@ -30,7 +30,7 @@ _THREE = {"cpu": ("0", "1", "2")}
 #: Sweeps with their own seeds: the diagnosis design shares 8 seeds between its variants; the
 #: noisy-training column, Table 6 and the baselines on the other scenes take three. Table 5's
 #: sweeps (graph, rotation, and robotcar / 4seasons for its complete-graph and log-quaternion
-#: rows) take the default five: at three seeds its two largest effects had a power near 0.4.
+#: rows) take the default five: at three seeds its two largest effects gave uncorrected p ~0.1.
 SWEEP_SEEDS: dict[str, dict[Scale, tuple[str, ...]]] = {
     "diagnosis": {"cpu": tuple(str(s) for s in range(8))},
     **{sweep: _THREE for sweep in ("perturbed_noisy", "frames", "baselines")},
